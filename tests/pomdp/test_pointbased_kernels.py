@@ -12,6 +12,7 @@ from twolayer.pomdp.solvers._pointbased import (
     Lookahead,
     PointSet,
     Scratch,
+    _fib_kernel,
     backed_vector,
     belief_matrix,
     blind_lower_bound,
@@ -203,6 +204,16 @@ def test_fib_backup_matches_its_formula_written_as_loops() -> None:
                 )
             want[a, s] = model.R[a, s] + 0.9 * total
     assert np.allclose(fib_backup(pm, alpha), want)
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+def test_numba_fib_sweep_equals_the_numpy_backup(sparse: bool) -> None:
+    pm = prepare(_random_model(18, n_s=9, n_a=3, n_z=4, sparse=sparse))
+    alpha = np.random.default_rng(19).normal(size=(3, 9))
+    got = _fib_kernel(
+        pm.t_indptr, pm.t_indices, pm.t_data, pm.O, pm.R, np.ascontiguousarray(alpha.T), 0.9
+    )
+    assert np.allclose(got, fib_backup(pm, alpha))
 
 
 def test_l1_distance_of_sparse_beliefs() -> None:

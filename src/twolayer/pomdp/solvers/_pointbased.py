@@ -235,6 +235,47 @@ def fib_backup(pm: PointModel, alpha: np.ndarray) -> np.ndarray:
     return out
 
 
+@numba.njit(cache=True)
+def _fib_kernel(
+    indptr: np.ndarray,
+    indices: np.ndarray,
+    data: np.ndarray,
+    obs: np.ndarray,
+    rew: np.ndarray,
+    alpha_t: np.ndarray,
+    discount: float,
+) -> np.ndarray:
+    """:func:`fib_backup` over the stacked CSR transitions; ``alpha_t`` is (S, A).
+
+    Row ``s`` of ``[T[0] | ... ]`` holds every ``T[a][s, s']`` at column ``a·S + s'``, so one
+    pass over it fills ``y[a, o, a'] = Σ_s' T[a][s, s'] O[a][s', o] α_a'(s')`` for all ``a``.
+    """
+    n_a, n_s, n_z = obs.shape
+    out = np.empty((n_a, n_s))
+    y = np.zeros((n_a, n_z, n_a))
+    for s in range(n_s):
+        for j in range(indptr[s], indptr[s + 1]):
+            a = indices[j] // n_s
+            t = indices[j] - a * n_s
+            p = data[j]
+            for o in range(n_z):
+                x = p * obs[a, t, o]
+                if x != 0.0:
+                    for b in range(n_a):
+                        y[a, o, b] += x * alpha_t[t, b]
+        for a in range(n_a):
+            total = 0.0
+            for o in range(n_z):
+                best = y[a, o, 0]
+                for b in range(1, n_a):
+                    if y[a, o, b] > best:
+                        best = y[a, o, b]
+                total += best
+                y[a, o, :] = 0.0
+            out[a, s] = rew[a, s] + discount * total
+    return out
+
+
 def fib_upper_bound(
     pm: PointModel,
     *,
@@ -244,7 +285,8 @@ def fib_upper_bound(
 ) -> tuple[np.ndarray, int, float]:
     """The fast informed bound by iteration; returns ``(α (A, S), sweeps, residual)``.
 
-    Same start and stopping rule as :func:`mdp_upper_bound`.
+    Same start and stopping rule as :func:`mdp_upper_bound`. The sweeps run in a numba
+    kernel (:func:`fib_backup` is its plain-NumPy reference).
     """
     v = _start_values(pm, horizon)
     alpha = np.repeat(v[None, :], pm.n_actions, axis=0)
@@ -252,7 +294,15 @@ def fib_upper_bound(
     while True:
         if horizon is not None and sweeps >= horizon:
             break
-        new = fib_backup(pm, alpha)
+        new = _fib_kernel(
+            pm.t_indptr,
+            pm.t_indices,
+            pm.t_data,
+            pm.O,
+            pm.R,
+            np.ascontiguousarray(alpha.T),
+            pm.discount,
+        )
         residual = float(np.max(np.abs(new - alpha)))
         alpha = new
         sweeps += 1
@@ -854,27 +904,33 @@ def _lookahead_kernel(
     for e in range(b_idx.shape[0]):
         for a in range(n_a):
             rewards[a] += rew[a, b_idx[e]] * b_val[e]
-    # Lower bound: max_k alpha_k . child, one matrix product over the gathered rows.
-    gathered = np.empty((n_u, n_vec))
-    fib_rows = np.empty((n_u, fib_t.shape[1]))
-    corner_rows = np.empty(n_u)
-    for u in range(n_u):
-        s = states[u]
-        gathered[u] = vt[s, :n_vec]
-        fib_rows[u] = fib_t[s]
-        corner_rows[u] = corner[s]
-    scores = np.dot(wt, gathered)
-    fib = np.dot(wt, fib_rows)
-    up_c = np.dot(wt, corner_rows)
+    # Lower bound: max_k alpha_k . child, summed over each child's own support only (a
+    # child of action a has mass at a's successors alone, so a dense product over all n_u
+    # rows would mostly multiply zeros).
+    n_f = fib_t.shape[1]
+    fib = np.zeros((n_c, n_f))
+    up_c = np.zeros(n_c)
     lo = np.zeros(m)
     up = np.zeros(m)
     best = np.zeros(m, dtype=np.int64)
+    scores = np.empty(n_vec)
     for c in range(n_c):
+        scores[:] = 0.0
+        for u in range(n_u):
+            x = wt[c, u]
+            if x != 0.0:
+                s = states[u]
+                row = vt[s]
+                for k in range(n_vec):
+                    scores[k] += x * row[k]
+                for k in range(n_f):
+                    fib[c, k] += x * fib_t[s, k]
+                up_c[c] += x * corner[s]
         kb = 0
-        vb = scores[c, 0]
+        vb = scores[0]
         for k in range(1, n_vec):
-            if scores[c, k] > vb:
-                vb = scores[c, k]
+            if scores[k] > vb:
+                vb = scores[k]
                 kb = k
         best[used[c]] = kb
         lo[used[c]] = vb
