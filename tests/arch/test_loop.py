@@ -7,7 +7,7 @@ import pytest
 
 from twolayer.arch.behaviours import Behaviour, hand_command
 from twolayer.arch.coder import encode
-from twolayer.arch.config import ControllerConfig
+from twolayer.arch.config import ControllerConfig, TrackerConfig
 from twolayer.arch.loop import (
     _sim_inputs,
     _Streams,
@@ -15,7 +15,8 @@ from twolayer.arch.loop import (
     run_behaviour,
     run_episode,
 )
-from twolayer.arch.tracker import TS_MOST_LIKELY, EventModel, tracker_step
+from twolayer.arch.particles import init_particles, pack_params, particle_map, pf_step_reference
+from twolayer.arch.tracker import TS_MOST_LIKELY, EventModel, reward_of, tracker_step
 from twolayer.pomdp import POMDP
 from twolayer.pomdp.solvers import make_solver
 from twolayer.rl import QConfig, QTables, choose, discretise, q_update
@@ -80,14 +81,26 @@ def _reference_episode(world, event_model, vectors, actions, tables, config, pos
     kernels.sense(field, model, sim, streams.rand, 0)
     streams.t = 1
     readings = sim[kernels.S_READ : kernels.S_READ + 8]
-    b = np.full(event_model.n_states, 1.0 / event_model.n_states)
+    n_s = event_model.n_states
+    b = np.full(n_s, 1.0 / n_s)
+    if config.start_confidence > 0:
+        b = np.full(n_s, (1.0 - config.start_confidence) / (n_s - 1))
+        b[int(sim[kernels.S_STATE])] = config.start_confidence
     tcfg = config.tracker
     from twolayer.arch.tracker import tracker_arrays
 
     _, lik = tracker_arrays(event_model, tcfg)
     o = encode(readings, config.coder)
-    b = b * lik[o]
-    b /= b.sum()
+    particles = tcfg.kind == "particles"
+    if particles:
+        pm = particle_map(world, config.coder, noise=config.noise)
+        params = pack_params(pm, tcfg)
+        seed = int(streams.pf_seed)
+        pf, meta = init_particles(pm, b, tcfg.particles, seed)
+        pf, meta, b = pf_step_reference(pf, meta, seed, 1, 0, 0, o, pm, params, n_s)
+    else:
+        b = b * lik[o]
+        b /= b.sum()
     ts = np.array([float(o), 0.0, float(np.argmax(b)), 0.0])
     alpha_t = np.ascontiguousarray(np.asarray(vectors, dtype=float).T)
     beh = int(actions[np.argmax(b @ alpha_t)])
@@ -108,8 +121,16 @@ def _reference_episode(world, event_model, vectors, actions, tables, config, pos
         kernels.step(field, model, sim, left, right, streams.rand, streams.t)
         o = encode(readings, config.coder)
         old_ml = int(ts[TS_MOST_LIKELY])
-        h0 = np.zeros((3, event_model.n_states)) if over > 0 and tables is None else None
-        b, reward = tracker_step(b, event_model, beh, o, tcfg, ts, hazard=h0)
+        if particles:
+            pf, meta, b = pf_step_reference(
+                pf, meta, seed, len(out) + 2, int(left), int(right), o, pm, params, n_s
+            )
+            new_ml = int(np.argmax(b))
+            ts[TS_MOST_LIKELY] = new_ml
+            reward = reward_of(event_model.expected, beh, old_ml, new_ml)
+        else:
+            h0 = np.zeros((3, n_s)) if over > 0 and tables is None else None
+            b, reward = tracker_step(b, event_model, beh, o, tcfg, ts, hazard=h0)
         changed = int(ts[TS_MOST_LIKELY]) != old_ml
         replan = config.replan == "tick" or changed
         run_on = hand.forward_overshoot if beh == 0 else hand.turn_overshoot
@@ -139,12 +160,24 @@ def kernels_faults():
 
 
 @pytest.mark.parametrize(
-    ("low_level", "replan"), [("hand", "event"), ("rl", "event"), ("hand", "tick"), ("rl", "tick")]
+    ("low_level", "replan", "tracker"),
+    [
+        ("hand", "event", "event"),
+        ("rl", "event", "event"),
+        ("hand", "tick", "event"),
+        ("rl", "tick", "event"),
+        ("hand", "event", "particles"),
+        ("rl", "event", "particles"),
+    ],
 )
 def test_compiled_loop_equals_the_python_reference(
-    world, event_model, policy, low_level, replan
+    world, event_model, policy, low_level, replan, tracker
 ) -> None:
-    config = ControllerConfig(replan=replan)
+    config = ControllerConfig(
+        replan=replan,
+        tracker=TrackerConfig(kind=tracker),
+        start_confidence=0.0 if tracker == "event" else 0.9,
+    )
     vectors, actions = policy
     # break exact ties between vectors (both sides pick the first of equals, but a sum in
     # another order may split a tie the other way)
@@ -265,13 +298,9 @@ def test_records_are_the_events_of_the_same_episode(world, event_model, policy) 
         assert rec.reward == full.rewards[t] and rec.belief.sum() == pytest.approx(1.0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="localisation target 0.8 not reached: 0.08 measured (docs/architecture-2layer.md)",
-)
 def test_tracker_localises_on_fault_free_runs(world, event_model, policy) -> None:
     """The issue's target: the most-likely state is the true state on ≥ 80 % of the ticks of
-    fault-free hand-coded runs that start with a known state."""
+    fault-free hand-coded runs that start with a known state (the particle tracker)."""
     vectors, actions = policy
     hits = ticks = 0
     for s in (8, 9, 10, 12):

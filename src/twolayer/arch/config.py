@@ -222,6 +222,10 @@ class TrackerConfig:
     """The belief tracker.
 
     Attributes:
+        kind: ``"particles"`` (default: the map-based particle tracker of
+            :mod:`twolayer.arch.particles`) or ``"event"`` (the event-model tracker of
+            DESIGN.md §2, :mod:`twolayer.arch.tracker`; the remaining attributes up to
+            ``obs_weight`` are its settings).
         rule: when the observation likelihood is multiplied in (:class:`ObservationRule`).
         event_mass: the expected event count that triggers a multiplication under
             ``"event"`` (> 0).
@@ -236,16 +240,53 @@ class TrackerConfig:
             (0 = the model's; larger values trust single observations less).
         obs_weight: exponent κ in (0, 1] on that likelihood (a tempered update: with the
             ``"every"`` rule and κ ≈ 1/dwell a visit counts as about one observation).
+        particles: the particle tracker's largest particle count (the count at the start).
+        particles_min: its smallest count after a resampling.
+        particles_per_bin: particles kept per occupied pose bin (20 mm × 20 mm × 30°).
+        inject: particles drawn afresh at random free poses at every resampling (≥ 0).
+        bit_floor: the per-bit observation probabilities are clipped to
+            ``[bit_floor, 1 − bit_floor]``, in (0, 0.5).
+        turn_noise, move_noise: relative noise (half-width) of the particles' half-turns
+            and moves.
+        heading_jitter: additive heading noise (half-width) per half-turn [rad].
     """
 
+    kind: str = "particles"
     rule: ObservationRule = ObservationRule.CHANGE
     event_mass: float = 1.0
     prune: float = 0.0
     dwell_scale: float = 1.0
     obs_mix: float = 0.0
     obs_weight: float = 1.0
+    particles: int = 1024
+    particles_min: int = 128
+    particles_per_bin: int = 8
+    inject: int = 2
+    bit_floor: float = 0.05
+    turn_noise: float = 0.1
+    move_noise: float = 0.2
+    heading_jitter: float = 0.005
 
     def __post_init__(self) -> None:
+        if self.kind not in ("particles", "event"):
+            raise InputError(
+                f"TrackerConfig.kind must be 'particles' or 'event', got {self.kind!r}"
+            )
+        if not 1 <= int(self.particles_min) <= int(self.particles):
+            raise InputError(
+                "TrackerConfig needs 1 <= particles_min <= particles, got "
+                f"{self.particles_min} and {self.particles}"
+            )
+        if int(self.particles) > 1 << 18:
+            raise InputError(f"TrackerConfig.particles must be <= {1 << 18}, got {self.particles}")
+        if int(self.particles_per_bin) < 1 or int(self.inject) < 0:
+            raise InputError("TrackerConfig needs particles_per_bin >= 1 and inject >= 0")
+        if not 0.0 < self.bit_floor < 0.5:
+            raise InputError(f"TrackerConfig.bit_floor must be in (0, 0.5), got {self.bit_floor}")
+        for name in ("turn_noise", "move_noise", "heading_jitter"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0.0 <= v < 1.0):
+                raise InputError(f"TrackerConfig.{name} must be in [0, 1), got {v}")
         try:
             object.__setattr__(self, "rule", ObservationRule(self.rule))
         except ValueError:
@@ -282,6 +323,9 @@ class ControllerConfig:
             the most-likely state changes, as in the paper's §2: the planner activates a
             behaviour on entering a state and waits for the state to change) or ``"tick"``
             (every tick).
+        start_confidence: the tracker's start belief when none is given: this mass on the
+            true state of the start pose, the rest spread evenly (the experimenter places
+            the robot in a known state, as the data collection does); 0 = uniform, in [0, 1).
     """
 
     coder: CoderConfig = field(default_factory=CoderConfig)
@@ -291,8 +335,13 @@ class ControllerConfig:
     noise: bool = True
     max_ticks: int = 5000
     replan: str = "event"
+    start_confidence: float = 0.9
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.start_confidence < 1.0:
+            raise InputError(
+                f"ControllerConfig.start_confidence must be in [0, 1), got {self.start_confidence}"
+            )
         if self.replan not in ("event", "tick"):
             raise InputError(
                 f"ControllerConfig.replan must be 'event' or 'tick', got {self.replan!r}"

@@ -46,9 +46,17 @@ from numba import njit
 from twolayer.arch.behaviours import Behaviour, hand_command_nb, next_turned_nb
 from twolayer.arch.coder import N_PSEUDO, bits_nb, encode_nb
 from twolayer.arch.config import CoderConfig, ControllerConfig, HandCodedConfig
+from twolayer.arch.particles import (
+    init_particles,
+    n_bins,
+    pack_params,
+    particle_map,
+    pf_step_nb,
+)
 from twolayer.arch.tracker import (
     TS_MOST_LIKELY,
     EventModel,
+    _argmax,
     observe_nb,
     sparse_events,
     tracker_arrays,
@@ -216,6 +224,17 @@ def _tick_loop(
     start: np.ndarray,
     index: np.ndarray,
     value: np.ndarray,
+    pf_on: bool,
+    pf: np.ndarray,
+    pf_meta: np.ndarray,
+    pf_seed: np.uint64,
+    pf_table: np.ndarray,
+    pf_params: np.ndarray,
+    pf_field: np.ndarray,
+    pf_model: np.ndarray,
+    pf_free: np.ndarray,
+    pf_scratch: np.ndarray,
+    pf_stamps: np.ndarray,
     alpha_t: np.ndarray,
     policy_actions: np.ndarray,
     acc: np.ndarray,
@@ -258,7 +277,15 @@ def _tick_loop(
         macro = turn_ticks > 0 and beh != 0 and not use_rl
         over = cs[_C_OVER]
         age += 1
-        if macro and age < turn_ticks:
+        if pf_on:
+            pf_step_nb(
+                pf, pf_meta, pf_seed, cs[_C_TICKS] + 2, left, right, o, pf_table, pf_params,
+                pf_field, pf_model, pf_free, pf_scratch, pf_stamps, belief,
+            )  # fmt: skip
+            ml = _argmax(belief)
+            ts[TS_MOST_LIKELY] = ml
+            reward = 0 if ml == old_ml else (1 if ml == expected[beh, old_ml] else -1)
+        elif macro and age < turn_ticks:
             reward = 0  # inside a quarter turn: one event at its end, no observation
         else:
             h = hazard_on if macro else (hazard_off if over > 0 else hazard)
@@ -424,7 +451,9 @@ class _Streams:
     and double up to ``block`` rows, so short runs draw little."""
 
     def __init__(self, rng: np.random.Generator, block: int = _BLOCK) -> None:
-        self._u_rng, self._n_rng, self._c_rng = rng.spawn(3)
+        self._u_rng, self._n_rng, self._c_rng, p_rng = rng.spawn(4)
+        self.pf_seed = np.uint64(int(p_rng.integers(0, 2**63)))
+        """The particle tracker's generator key."""
         self.first = float(self._c_rng.random())
         """The controller stream's first value (the first ε-greedy choice)."""
         self._cap = max(1, block)
@@ -567,7 +596,13 @@ def _make_episode(
     pairs = coder.pair_array()
     readings = sim[S_READ : S_READ + 8]
     if initial_belief is None:
-        belief = np.full(n_s, 1.0 / n_s)
+        c = float(config.start_confidence)
+        start_state = int(sim[S_STATE])
+        if c > 0.0 and 0 <= start_state < n_s:
+            belief = np.full(n_s, (1.0 - c) / (n_s - 1))
+            belief[start_state] = c
+        else:
+            belief = np.full(n_s, 1.0 / n_s)
     else:
         belief = np.array(initial_belief, dtype=float)
         if belief.shape != (n_s,) or np.any(belief < 0) or not belief.sum() > 0:
@@ -576,7 +611,26 @@ def _make_episode(
     ts = np.array([-1.0, 0.0, 0.0, 0.0])
     o0 = encode_nb(readings, pairs, coder.combine_code, coder.threshold)
     hazard, likelihood = tracker_arrays(event_model, config.tracker)
-    observe_nb(belief, likelihood, o0, ts)
+    tc = config.tracker
+    pf_on = tc.kind == "particles"
+    if pf_on:
+        pm = particle_map(world, coder, noise=config.noise)
+        pf_params = pack_params(pm, tc)
+        pf, pf_meta = init_particles(pm, belief, tc.particles, int(streams.pf_seed))
+        pf_scratch = np.zeros_like(pf)
+        pf_stamps = np.zeros(n_bins(pm), dtype=np.int64)
+        pf_step_nb(
+            pf, pf_meta, streams.pf_seed, 1, 0, 0, o0, pm.table, pf_params, pm.field,
+            pm.model, pm.free_xy, pf_scratch, pf_stamps, belief,
+        )  # fmt: skip
+        pf_arrays = (pm.table, pf_params, pm.field, pm.model, pm.free_xy)
+    else:
+        observe_nb(belief, likelihood, o0, ts)
+        pf = pf_scratch = np.zeros((1, 4))
+        pf_stamps = np.zeros(1, dtype=np.int64)
+        pf_meta = np.zeros(4)
+        pf_arrays = (np.zeros((1, 1, 1, 4), dtype=np.float32), np.zeros(14), field, model,
+                     np.zeros((1, 2)))  # fmt: skip
     ts[TS_MOST_LIKELY] = int(np.argmax(belief))
     acc = np.empty(alpha_t.shape[1])
     beh0 = _policy_nb(belief, alpha_t, p_actions, acc)
@@ -622,6 +676,13 @@ def _make_episode(
         np.empty(n_s),
         ts,
         *sparse_events(event_model.T),
+        pf_on,
+        pf,
+        pf_meta,
+        streams.pf_seed,
+        *pf_arrays,
+        pf_scratch,
+        pf_stamps,
         alpha_t,
         p_actions,
         acc,

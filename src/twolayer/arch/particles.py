@@ -1,0 +1,706 @@
+"""A map-based particle tracker: the belief over abstract states from poses on the map.
+
+The event tracker (:mod:`twolayer.arch.tracker`) follows DESIGN.md §2: a belief over the 64
+abstract states, moved by the estimated event model and corrected by the per-state
+observation probabilities. On the default map it loses the robot after one to three events
+(docs/architecture-2layer.md): an abstract state hides where in its cell and at which exact
+heading the robot is, and both decide when the next event comes and what the sensors see.
+This module tracks the pose itself with a particle filter (Monte Carlo localisation: Dellaert,
+Fox, Burgard & Thrun 1999; the injection of random particles when the observations stop
+fitting follows the "augmented MCL" of Thrun, Burgard & Fox, *Probabilistic Robotics*, 2005,
+§8.3.5), and gives the planner the belief over abstract states that the particles imply.
+
+It uses only what the planning layer is entitled to: the map (the paper's planner "is given a
+map of the environment"), the wheel commands the low level issued (the controller's own
+output, not the wheel encoders) and the 4 observation bits of the coder.
+
+Per tick, with the commanded wheel speeds (L, R) and the observation o after the tick:
+
+1. motion: every particle moves by the simulator's kinematics (DESIGN.md §3) with widened
+   noise: each half-turn is ``(R − L)/200 · (1 + turn_noise·(2u₀ − 1)) + jitter·(2u₂ − 1)``
+   [rad], the move ``(R + L)/4 · (1 + move_noise·(2u₁ − 1))`` [mm]; a particle whose new
+   centre puts the simulator's collision ring on an obstacle keeps its position and takes
+   the new heading (a bump);
+2. correction: each weight is multiplied by ``Π_i p_i^bit_i (1 − p_i)^(1 − bit_i)``, where
+   ``p_i`` is the probability that pseudo-sensor i reads 1 at the particle's pose under the
+   simulator's IR noise (:func:`observation_table`; clipped to ``[floor, 1 − floor]``);
+3. the belief over abstract states is the weighted histogram of the particles' states;
+4. resampling (systematic) when the effective sample size falls below half the particles or
+   when random particles are due: the number of particles after it is ``per_state`` times
+   the number of pose bins (20 mm × 20 mm × 30°) that hold a particle, within
+   ``[n_min, n_max]`` (a spread-out belief keeps many particles, a sharp one few), and a
+   fraction ``max(0, 1 − ℓ_fast/ℓ_slow)`` of them (at least ``inject``) is drawn afresh
+   at random free poses, where ℓ_fast and ℓ_slow are fast and slow running means of the
+   observations' average likelihood.
+
+Random numbers come from a counter-based generator (splitmix64 of a per-episode seed and the
+tick, particle and draw indices), so the compiled kernel and its NumPy reference
+(:func:`pf_step_reference`) draw the same numbers without a shared stream, and a run depends
+only on its seed.
+
+**Assumptions.** The tracker's sensor model is the nominal one (no impairment), as the
+planner's model is estimated once without faults; the likelihood floor absorbs the mismatch.
+The motion noise is wider than the simulator's so that unmodelled slides along walls and the
+intermittent actuator failure stay inside the cloud.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from twolayer.arch.coder import N_PSEUDO
+from twolayer.arch.config import CoderConfig, TrackerConfig
+from twolayer.sim import World, kernels
+from twolayer.sim.faults import Faults, actuator_table, range_scale, sensor_table
+from twolayer.sim.kernels import S_RAW, STATE_SIZE
+from twolayer.sim.robot import (
+    IR_MAX,
+    IR_NOISE_FLOOR,
+    IR_NOISE_RANGE,
+    RING_DIRECTIONS,
+    RING_RADIUS_MM,
+    probe_table,
+)
+
+__all__ = [
+    "P_SIZE",
+    "ParticleMap",
+    "init_particles",
+    "n_bins",
+    "particle_map",
+    "pf_step_nb",
+    "pf_step_reference",
+    "uniform",
+]
+
+P_SIZE = 4
+"""Columns of the particle array: x [mm], y [mm], theta [rad], weight."""
+
+# ``params`` layout (float64)
+(
+    _P_INV_RES,
+    _P_NH,
+    _P_FLOOR,
+    _P_TURN,
+    _P_MOVE,
+    _P_JITTER,
+    _P_RING,
+    _P_NMIN,
+    _P_NMAX,
+    _P_PER_STATE,
+    _P_INJECT,
+    _P_SLOW,
+    _P_FAST,
+    _P_FIELD_INV_RES,
+) = range(14)
+_P_SIZE = 14
+
+# ``meta`` layout (float64): particle count, ℓ_slow, ℓ_fast, resampling count
+_M_N, _M_SLOW, _M_FAST, _M_STAMP = 0, 1, 2, 3
+META_SIZE = 4
+
+BIN_MM = 20.0
+"""Width [mm] of the x/y bins that size the particle count after a resampling."""
+BIN_HEADINGS = 12
+"""Heading bins (30°) of the same."""
+
+_STRIDE_BITS = 22  # counter = (tick << 22) | (index << 2) | draw
+_RESAMPLE_INDEX = (1 << 20) - 1  # the index of the resampling draw
+_INJECT_BASE = 1 << 19  # indices of the injected particles' draws
+
+
+@njit(cache=True)
+def uniform(seed: np.uint64, tick: int, index: int, draw: int) -> float:
+    """A U[0, 1) draw: splitmix64 (Steele, Lea & Flood 2014) of ``seed`` plus the counter
+    ``(tick << 22) | (index << 2) | draw`` times the golden-ratio increment."""
+    c = (np.uint64(tick) << np.uint64(_STRIDE_BITS)) | (
+        (np.uint64(index) << np.uint64(2)) | np.uint64(draw)
+    )
+    z = seed + (c + np.uint64(1)) * np.uint64(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    z = z ^ (z >> np.uint64(31))
+    return float(z >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+def _uniform_np(seed: np.uint64, tick: int, index: np.ndarray, draw: int) -> np.ndarray:
+    """:func:`uniform` for an array of indices (the reference's draws)."""
+    with np.errstate(over="ignore"):
+        idx = np.asarray(index, dtype=np.uint64)
+        c = (np.uint64(tick) << np.uint64(_STRIDE_BITS)) | ((idx << np.uint64(2)) | np.uint64(draw))
+        z = np.uint64(seed) + (c + np.uint64(1)) * np.uint64(0x9E3779B97F4A7C15)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        z = z ^ (z >> np.uint64(31))
+    return (z >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
+
+
+# ---- the observation table and the free poses --------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class ParticleMap:
+    """What the particle tracker knows of a map and a coder.
+
+    Attributes:
+        table: (H, NY, NX, 4) float64, P(bit_i = 1) at the pose bin (heading bin h,
+            y bin j, x bin i) for the pseudo-sensors in bit order, under the simulator's IR
+            noise (0/1 without noise). Heading bin h covers
+            ``[−π + h·2π/H, −π + (h + 1)·2π/H)``; x/y bins are ``resolution_mm`` wide from 0.
+        resolution_mm: the x/y bin width [mm].
+        free_xy: (M, 2) centres [mm] of the x/y bins whose pose is collision-free, sorted
+            by position (cell) index.
+        position_start: (P + 1,) ``free_xy[position_start[p]:position_start[p + 1]]`` are
+            those in position p.
+        field: the simulator's clearance field of the map (uint8, see
+            :func:`twolayer.sim.kernels.clearance_field`).
+        model: the simulator's packed model (noise off, no faults) for ``state_of``.
+    """
+
+    table: np.ndarray
+    resolution_mm: float
+    free_xy: np.ndarray
+    position_start: np.ndarray
+    field: np.ndarray
+    model: np.ndarray
+
+    @property
+    def n_headings(self) -> int:
+        return int(self.table.shape[0])
+
+
+@njit(cache=True)
+def _p_at_least(r: float, threshold: float, lo: float, span: float, noise: bool) -> float:
+    """P(reading ≥ threshold) for a sensor whose noise-free reading is r."""
+    if not noise:
+        return 1.0 if r >= threshold else 0.0
+    if r < IR_NOISE_FLOOR:  # uniform integers 0..floor − 1
+        n = 0
+        for k in range(int(IR_NOISE_FLOOR)):
+            if k >= threshold:
+                n += 1
+        return n / IR_NOISE_FLOOR
+    if threshold > IR_MAX:
+        return 0.0
+    # min(r·(lo + span·u), IR_MAX) ≥ threshold  ⟺  u ≥ (threshold / r − lo) / span
+    q = (threshold / r - lo) / span
+    return min(max(1.0 - q, 0.0), 1.0)
+
+
+_MEAN_NODES = 64
+
+
+@njit(cache=True)
+def _p_pair(
+    a: float, b: float, combine: int, threshold: float, lo: float, span: float, noise: bool
+) -> float:
+    """P(the pair's combined value ≥ threshold): ``max`` exactly, ``mean`` by the midpoint
+    rule over the first sensor's noise (64 nodes)."""
+    if combine == 0:
+        pa = _p_at_least(a, threshold, lo, span, noise)
+        pb = _p_at_least(b, threshold, lo, span, noise)
+        return 1.0 - (1.0 - pa) * (1.0 - pb)
+    if not noise:
+        return 1.0 if 0.5 * (a + b) >= threshold else 0.0
+    total = 0.0
+    for k in range(_MEAN_NODES):
+        u = (k + 0.5) / _MEAN_NODES
+        if a < IR_NOISE_FLOOR:
+            va = float(math.floor(u * IR_NOISE_FLOOR))
+        else:
+            va = min(a * (lo + span * u), IR_MAX)
+        total += _p_at_least(b, 2.0 * threshold - va, lo, span, noise)
+    return total / _MEAN_NODES
+
+
+@njit(cache=True)
+def _fill_table(
+    field: np.ndarray,
+    model: np.ndarray,
+    table: np.ndarray,
+    res: float,
+    pairs: np.ndarray,
+    combine: int,
+    threshold: float,
+    lo: float,
+    span: float,
+    noise: bool,
+) -> None:
+    n_h, n_y, n_x, _ = table.shape
+    state = np.zeros(STATE_SIZE)
+    rand = np.zeros((1, kernels.UNIFORMS_PER_TICK))
+    for h in range(n_h):
+        theta = -math.pi + (h + 0.5) * (2.0 * math.pi / n_h)
+        for j in range(n_y):
+            for i in range(n_x):
+                state[0] = (i + 0.5) * res
+                state[1] = (j + 0.5) * res
+                state[2] = theta
+                state[kernels.S_RAW_OK] = 0.0
+                kernels.sense(field, model, state, rand, 0)
+                for b in range(N_PSEUDO):
+                    table[h, j, i, b] = _p_pair(
+                        state[S_RAW + pairs[b, 0]],
+                        state[S_RAW + pairs[b, 1]],
+                        combine,
+                        threshold,
+                        lo,
+                        span,
+                        noise,
+                    )
+
+
+_CACHE: dict[tuple, ParticleMap] = {}
+
+
+def particle_map(
+    world: World,
+    coder: CoderConfig | None = None,
+    *,
+    noise: bool = True,
+    resolution_mm: float = 4.0,
+    n_headings: int = 72,
+) -> ParticleMap:
+    """The observation table and free poses of ``world`` for ``coder`` (cached per world,
+    by identity, and settings; about a second on the default map)."""
+    coder = coder if coder is not None else CoderConfig()
+    key = (id(world), coder, noise, float(resolution_mm), int(n_headings))
+    hit = _CACHE.get(key)
+    if hit is not None and hit.field.shape == world.grid.shape:
+        return hit
+    faults = Faults()
+    res_grid = float(world.resolution_mm)
+    field = kernels.clearance_field(np.asarray(world.grid), res_grid)
+    model = kernels.pack_model(
+        res_grid,
+        probe_table(range_scale(faults)),
+        RING_DIRECTIONS * RING_RADIUS_MM,
+        sensor_table(faults),
+        actuator_table(faults),
+        noise=False,
+        accel_limit=None,
+        state_grid=world.state_grid,
+    )
+    ny_grid, nx_grid = world.grid.shape
+    n_x = math.ceil(nx_grid * res_grid / resolution_mm)
+    n_y = math.ceil(ny_grid * res_grid / resolution_mm)
+    table = np.zeros((int(n_headings), n_y, n_x, N_PSEUDO), dtype=np.float32)
+    lo, hi = IR_NOISE_RANGE
+    _fill_table(
+        field,
+        model,
+        table,
+        float(resolution_mm),
+        coder.pair_array(),
+        coder.combine_code,
+        float(coder.threshold),
+        float(lo),
+        float(hi - lo),
+        bool(noise),
+    )
+    xs = (np.arange(n_x) + 0.5) * resolution_mm
+    ys = (np.arange(n_y) + 0.5) * resolution_mm
+    mx, my = np.meshgrid(xs, ys)
+    gx, gy = mx.ravel(), my.ravel()
+    inv = 1.0 / res_grid
+    pts = list(zip(gx.tolist(), gy.tolist(), strict=True))
+    clear = np.array([_clearance(field, inv, x, y) for x, y in pts])
+    pos = np.array(
+        [world.position_of(x, y) if c else -1 for (x, y), c in zip(pts, clear, strict=True)]
+    )
+    keep = clear & (pos >= 0)
+    order = np.argsort(pos[keep], kind="stable")
+    free_xy = np.ascontiguousarray(np.stack([gx[keep], gy[keep]], axis=1)[order])
+    counts = np.bincount(pos[keep], minlength=world.n_positions)
+    position_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    for a in (table, free_xy, position_start, field, model):
+        a.setflags(write=False)
+    pm = ParticleMap(table, float(resolution_mm), free_xy, position_start, field, model)
+    _CACHE[key] = pm
+    return pm
+
+
+def _clearance(field: np.ndarray, inv_res: float, x: float, y: float) -> bool:
+    return bool(kernels.field_at(field, inv_res, x, y) >= RING_RADIUS_MM)
+
+
+def pack_params(pm: ParticleMap, config: TrackerConfig) -> np.ndarray:
+    """The kernel's float64 parameter vector of a map and a tracker configuration."""
+    p = np.zeros(_P_SIZE)
+    p[_P_INV_RES] = 1.0 / pm.resolution_mm
+    p[_P_NH] = pm.n_headings
+    p[_P_FLOOR] = config.bit_floor
+    p[_P_TURN] = config.turn_noise
+    p[_P_MOVE] = config.move_noise
+    p[_P_JITTER] = config.heading_jitter
+    p[_P_RING] = RING_RADIUS_MM
+    p[_P_NMIN] = config.particles_min
+    p[_P_NMAX] = config.particles
+    p[_P_PER_STATE] = config.particles_per_bin
+    p[_P_INJECT] = config.inject
+    p[_P_SLOW] = 0.01
+    p[_P_FAST] = 0.2
+    p[_P_FIELD_INV_RES] = float(pm.model[kernels.M_INV_RES])
+    return p
+
+
+# ---- initialisation -------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _draw_state(cdf: np.ndarray, u: float) -> int:
+    """The first state whose cumulative mass exceeds u·total."""
+    target = u * cdf[cdf.shape[0] - 1]
+    for s in range(cdf.shape[0]):
+        if cdf[s] > target:
+            return s
+    return cdf.shape[0] - 1
+
+
+@njit(cache=True)
+def _init_nb(
+    pf: np.ndarray,
+    meta: np.ndarray,
+    belief: np.ndarray,
+    n: int,
+    seed: np.uint64,
+    free_xy: np.ndarray,
+    position_start: np.ndarray,
+) -> None:
+    cdf = np.cumsum(belief)
+    n_free = free_xy.shape[0]
+    for i in range(n):
+        s = _draw_state(cdf, uniform(seed, 0, i, 0))
+        p = s // 4
+        lo = position_start[p]
+        hi = position_start[p + 1]
+        if hi <= lo:  # no free pose in that position: anywhere
+            lo = 0
+            hi = n_free
+        k = lo + int(uniform(seed, 0, i, 1) * (hi - lo))
+        k = min(k, hi - 1)
+        centre = _HEADING_ANGLE[s % 4]
+        theta = centre + (uniform(seed, 0, i, 2) - 0.5) * (0.5 * math.pi)
+        pf[i, 0] = free_xy[k, 0]
+        pf[i, 1] = free_xy[k, 1]
+        pf[i, 2] = kernels.wrap_angle(theta)
+        pf[i, 3] = 1.0 / n
+    meta[_M_N] = n
+    meta[_M_SLOW] = 0.0
+    meta[_M_FAST] = 0.0
+    meta[_M_STAMP] = 0.0
+
+
+_HEADING_ANGLE = np.array([0.5 * math.pi, 0.0, -0.5 * math.pi, math.pi])
+"""The compass direction [rad] of headings 0 = N, 1 = E, 2 = S, 3 = W."""
+
+
+def init_particles(
+    pm: ParticleMap, belief: np.ndarray, n: int, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """(particles (n_max, 4), meta (4,)) with n particles drawn from ``belief`` (S,): a state
+    by its mass, a free x/y bin centre of its position, a heading within ±45° of its compass
+    direction (draws of tick 0 of ``seed``)."""
+    b = np.asarray(belief, dtype=np.float64)
+    pf = np.zeros((max(int(n), 1), P_SIZE))
+    meta = np.zeros(META_SIZE)
+    _init_nb(pf, meta, b, int(n), np.uint64(seed), pm.free_xy, pm.position_start)
+    return pf, meta
+
+
+# ---- one tick -------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _bin_index(v: float, inv: float, n: int) -> int:
+    k = int(v * inv) if v > 0.0 else 0
+    return min(k, n - 1)
+
+
+@njit(cache=True)
+def _heading_bin(theta: float, n_h: int) -> int:
+    k = int((theta + math.pi) * (n_h / (2.0 * math.pi)))
+    if k < 0:
+        return 0
+    return min(k, n_h - 1)
+
+
+@njit(cache=True)
+def _likelihood(
+    table: np.ndarray, params: np.ndarray, x: float, y: float, theta: float, o: int
+) -> float:
+    n_h, n_y, n_x, _ = table.shape
+    inv = params[_P_INV_RES]
+    h = _heading_bin(theta, n_h)
+    j = _bin_index(y, inv, n_y)
+    i = _bin_index(x, inv, n_x)
+    floor = params[_P_FLOOR]
+    lik = 1.0
+    for b in range(N_PSEUDO):
+        p = min(max(table[h, j, i, b], floor), 1.0 - floor)
+        lik *= p if (o >> b) & 1 else 1.0 - p
+    return lik
+
+
+@njit(cache=True)
+def _pose_bin(x: float, y: float, theta: float, nbx: int, nby: int) -> int:
+    i = _bin_index(x, 1.0 / BIN_MM, nbx)
+    j = _bin_index(y, 1.0 / BIN_MM, nby)
+    return (_heading_bin(theta, BIN_HEADINGS) * nby + j) * nbx + i
+
+
+def n_bins(pm: ParticleMap) -> int:
+    """The length of the kernel's ``stamps`` work space for a map."""
+    finv = float(pm.model[kernels.M_INV_RES])
+    nbx = math.ceil(pm.field.shape[1] / (finv * BIN_MM))
+    nby = math.ceil(pm.field.shape[0] / (finv * BIN_MM))
+    return nbx * nby * BIN_HEADINGS
+
+
+@njit(cache=True)
+def pf_step_nb(
+    pf: np.ndarray,
+    meta: np.ndarray,
+    seed: np.uint64,
+    tick: int,
+    left: int,
+    right: int,
+    o: int,
+    table: np.ndarray,
+    params: np.ndarray,
+    field: np.ndarray,
+    model: np.ndarray,
+    free_xy: np.ndarray,
+    scratch: np.ndarray,
+    stamps: np.ndarray,
+    belief: np.ndarray,
+) -> None:
+    """One tick of the particle tracker in place (module docstring; compiled).
+
+    Args:
+        pf: (n_max, 4) particles (x [mm], y [mm], theta [rad], weight); the first
+            ``meta[0]`` rows are live.
+        meta: (3,) live count, ℓ_slow, ℓ_fast.
+        seed, tick: the counter-based generator's key (``tick`` ≥ 1).
+        left, right: the commanded wheel speeds of the tick.
+        o: the observation after the tick (0..15).
+        table, params, field, model, free_xy: :class:`ParticleMap` arrays and
+            :func:`pack_params`.
+        scratch: (n_max, 4) work space.
+        stamps: (:func:`n_bins`,) int64 work space (zeros at the start of an episode).
+        belief: (S,) out: the belief over abstract states.
+    """
+    n = int(meta[_M_N])
+    half0 = (right - left) / 200.0
+    move0 = (right + left) / 4.0
+    turn_noise = params[_P_TURN]
+    move_noise = params[_P_MOVE]
+    jitter = params[_P_JITTER]
+    finv = params[_P_FIELD_INV_RES]
+    total = 0.0
+    for i in range(n):
+        u0 = uniform(seed, tick, i, 0)
+        u1 = uniform(seed, tick, i, 1)
+        u2 = uniform(seed, tick, i, 2)
+        half = half0 * (1.0 + turn_noise * (2.0 * u0 - 1.0)) + jitter * (2.0 * u2 - 1.0)
+        theta = pf[i, 2] + half
+        d = move0 * (1.0 + move_noise * (2.0 * u1 - 1.0))
+        if d != 0.0:
+            x = pf[i, 0] + d * math.cos(theta)
+            y = pf[i, 1] + d * math.sin(theta)
+            if kernels.ring_clear(field, model, x, y):
+                pf[i, 0] = x
+                pf[i, 1] = y
+        theta = kernels.wrap_angle(theta + half)
+        pf[i, 2] = theta
+        w = pf[i, 3] * _likelihood(table, params, pf[i, 0], pf[i, 1], theta, o)
+        pf[i, 3] = w
+        total += w
+    # the running means of the observation's likelihood (weights summed to 1 before)
+    slow = meta[_M_SLOW]
+    fast = meta[_M_FAST]
+    slow = total if slow == 0.0 else slow + params[_P_SLOW] * (total - slow)
+    fast = total if fast == 0.0 else fast + params[_P_FAST] * (total - fast)
+    meta[_M_SLOW] = slow
+    meta[_M_FAST] = fast
+    if not total > 0.0:
+        for i in range(n):
+            pf[i, 3] = 1.0 / n
+        total = 1.0
+    inv = 1.0 / total
+    sq = 0.0
+    for i in range(n):
+        w = pf[i, 3] * inv
+        pf[i, 3] = w
+        sq += w * w
+    for s in range(belief.shape[0]):
+        belief[s] = 0.0
+    for i in range(n):
+        s = kernels.state_of(model, pf[i, 0], pf[i, 1], pf[i, 2])
+        if s >= 0:
+            belief[s] += pf[i, 3]
+    mass = 0.0
+    for s in range(belief.shape[0]):
+        mass += belief[s]
+    if mass > 0.0:
+        for s in range(belief.shape[0]):
+            belief[s] /= mass
+    else:
+        for s in range(belief.shape[0]):
+            belief[s] = 1.0 / belief.shape[0]
+    ratio = fast / slow if slow > 0.0 else 1.0
+    fresh_frac = max(0.0, 1.0 - ratio)
+    if sq * n > 2.0 or fresh_frac > 0.0:  # effective sample size 1/sq below n/2
+        stamp = meta[_M_STAMP] + 1.0
+        meta[_M_STAMP] = stamp
+        occupied = 0
+        nbx = math.ceil(field.shape[1] / (finv * BIN_MM))
+        nby = math.ceil(field.shape[0] / (finv * BIN_MM))
+        for i in range(n):
+            k = _pose_bin(pf[i, 0], pf[i, 1], pf[i, 2], nbx, nby)
+            if stamps[k] != stamp:
+                stamps[k] = stamp
+                occupied += 1
+        m = int(min(max(params[_P_PER_STATE] * occupied, params[_P_NMIN]), params[_P_NMAX]))
+        fresh = max(int(params[_P_INJECT]), int(fresh_frac * m))
+        fresh = min(fresh, m // 2)
+        # systematic resampling of m − fresh particles
+        keep = m - fresh
+        u = uniform(seed, tick, _RESAMPLE_INDEX, 0)
+        c = pf[0, 3]
+        j = 0
+        for k in range(keep):
+            target = (k + u) / keep
+            while c < target and j < n - 1:
+                j += 1
+                c += pf[j, 3]
+            scratch[k, 0] = pf[j, 0]
+            scratch[k, 1] = pf[j, 1]
+            scratch[k, 2] = pf[j, 2]
+        n_free = free_xy.shape[0]
+        for k in range(keep, m):
+            idx = _INJECT_BASE + (k - keep)
+            f = min(int(uniform(seed, tick, idx, 0) * n_free), n_free - 1)
+            scratch[k, 0] = free_xy[f, 0]
+            scratch[k, 1] = free_xy[f, 1]
+            scratch[k, 2] = -math.pi + 2.0 * math.pi * uniform(seed, tick, idx, 1)
+        for k in range(m):
+            pf[k, 0] = scratch[k, 0]
+            pf[k, 1] = scratch[k, 1]
+            pf[k, 2] = scratch[k, 2]
+            pf[k, 3] = 1.0 / m
+        meta[_M_N] = m
+        if fresh > 0 and fresh_frac > 0.0:
+            meta[_M_FAST] = slow  # the fresh particles answer this drop once
+
+
+def pf_step_reference(
+    pf: np.ndarray,
+    meta: np.ndarray,
+    seed: int,
+    tick: int,
+    left: int,
+    right: int,
+    o: int,
+    pm: ParticleMap,
+    params: np.ndarray,
+    n_states: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """NumPy reference of :func:`pf_step_nb`: returns (particles, meta, belief), new arrays."""
+    pf = np.array(pf, dtype=np.float64)
+    meta = np.array(meta, dtype=np.float64)
+    seed64 = np.uint64(seed)
+    n = int(meta[_M_N])
+    live = pf[:n]
+    idx = np.arange(n)
+    u0 = _uniform_np(seed64, tick, idx, 0)
+    u1 = _uniform_np(seed64, tick, idx, 1)
+    u2 = _uniform_np(seed64, tick, idx, 2)
+    half = (right - left) / 200.0 * (1.0 + params[_P_TURN] * (2.0 * u0 - 1.0)) + params[
+        _P_JITTER
+    ] * (2.0 * u2 - 1.0)
+    theta = live[:, 2] + half
+    d = (right + left) / 4.0 * (1.0 + params[_P_MOVE] * (2.0 * u1 - 1.0))
+    cos = np.array([math.cos(v) for v in theta])
+    sin = np.array([math.sin(v) for v in theta])
+    x = live[:, 0] + d * cos
+    y = live[:, 1] + d * sin
+    finv = params[_P_FIELD_INV_RES]
+    ok = np.array(
+        [
+            dd != 0.0 and kernels.ring_clear(pm.field, pm.model, xx, yy)
+            for dd, xx, yy in zip(d, x, y, strict=True)
+        ],
+        dtype=bool,
+    )
+    live[:, 0] = np.where(ok, x, live[:, 0])
+    live[:, 1] = np.where(ok, y, live[:, 1])
+    live[:, 2] = np.array([kernels.wrap_angle(v) for v in theta + half])
+    table = pm.table
+    n_h, n_y, n_x, _ = table.shape
+    inv = params[_P_INV_RES]
+    h = np.clip(((live[:, 2] + math.pi) * (n_h / (2.0 * math.pi))).astype(np.int64), 0, n_h - 1)
+    j = np.minimum(np.where(live[:, 1] > 0, live[:, 1] * inv, 0).astype(np.int64), n_y - 1)
+    i = np.minimum(np.where(live[:, 0] > 0, live[:, 0] * inv, 0).astype(np.int64), n_x - 1)
+    p = np.clip(table[h, j, i], params[_P_FLOOR], 1.0 - params[_P_FLOOR])
+    lik = np.ones(n)
+    for b in range(N_PSEUDO):
+        lik = lik * (p[:, b] if (o >> b) & 1 else 1.0 - p[:, b])
+    w = live[:, 3] * lik
+    total = float(sum(w.tolist()))  # the kernel's left-to-right order
+    slow, fast = meta[_M_SLOW], meta[_M_FAST]
+    slow = total if slow == 0.0 else slow + params[_P_SLOW] * (total - slow)
+    fast = total if fast == 0.0 else fast + params[_P_FAST] * (total - fast)
+    meta[_M_SLOW], meta[_M_FAST] = slow, fast
+    if not total > 0.0:
+        w = np.full(n, 1.0 / n)
+        total = 1.0
+    w = w * (1.0 / total)
+    live[:, 3] = w
+    sq = float(sum((w * w).tolist()))
+    belief = np.zeros(n_states)
+    states = [kernels.state_of(pm.model, a, b, c) for a, b, c in live[:, :3]]
+    for s, ww in zip(states, w, strict=True):
+        if s >= 0:
+            belief[s] += ww
+    mass = float(sum(belief.tolist()))
+    belief = belief / mass if mass > 0.0 else np.full(n_states, 1.0 / n_states)
+    ratio = fast / slow if slow > 0.0 else 1.0
+    fresh_frac = max(0.0, 1.0 - ratio)
+    if sq * n > 2.0 or fresh_frac > 0.0:
+        meta[_M_STAMP] += 1.0
+        nbx = math.ceil(pm.field.shape[1] / (finv * BIN_MM))
+        nby = math.ceil(pm.field.shape[0] / (finv * BIN_MM))
+        occupied = len({_pose_bin(a, b, c, nbx, nby) for a, b, c in live[:, :3]})
+        m = int(min(max(params[_P_PER_STATE] * occupied, params[_P_NMIN]), params[_P_NMAX]))
+        fresh = min(max(int(params[_P_INJECT]), int(fresh_frac * m)), m // 2)
+        keep = m - fresh
+        u = float(_uniform_np(seed64, tick, np.array([_RESAMPLE_INDEX]), 0)[0])
+        picks = []
+        c, jj = w[0], 0
+        for k in range(keep):
+            target = (k + u) / keep
+            while c < target and jj < n - 1:
+                jj += 1
+                c += w[jj]
+            picks.append(jj)
+        new = pf.copy()
+        new[:n] = live
+        new[:keep, :3] = live[picks, :3]
+        fidx = _INJECT_BASE + np.arange(fresh)
+        n_free = pm.free_xy.shape[0]
+        f = np.minimum((_uniform_np(seed64, tick, fidx, 0) * n_free).astype(np.int64), n_free - 1)
+        new[keep:m, 0:2] = pm.free_xy[f]
+        new[keep:m, 2] = -math.pi + 2.0 * math.pi * _uniform_np(seed64, tick, fidx, 1)
+        new[:m, 3] = 1.0 / m
+        pf = new
+        meta[_M_N] = m
+        if fresh > 0 and fresh_frac > 0.0:
+            meta[_M_FAST] = slow
+    else:
+        pf[:n] = live
+    return pf, meta, belief

@@ -1,0 +1,175 @@
+"""The map-based particle tracker: its generator, observation table, kernel and tracking."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from twolayer.arch import particles as P
+from twolayer.arch.coder import bits, encode
+from twolayer.arch.config import CoderConfig, TrackerConfig
+from twolayer.errors import InputError
+from twolayer.sim import Simulator, load_map
+
+CODER = CoderConfig()
+TRACKER = TrackerConfig()
+
+
+@pytest.fixture(scope="module")
+def world():
+    return load_map("default")
+
+
+@pytest.fixture(scope="module")
+def pm(world) -> P.ParticleMap:
+    return P.particle_map(world, CODER)
+
+
+def test_the_counter_based_draws_are_uniform_and_the_same_in_numpy_and_numba() -> None:
+    seed = np.uint64(12345)
+    idx = np.arange(4000)
+    ref = P._uniform_np(seed, 7, idx, 1)
+    got = np.array([P.uniform(seed, 7, int(i), 1) for i in idx[:200]])
+    assert np.array_equal(got, ref[:200])
+    assert np.all((ref >= 0.0) & (ref < 1.0))
+    # mean of 4000 U(0, 1) draws: std 0.0046, so 5 std is 0.023
+    assert abs(ref.mean() - 0.5) < 0.023
+    other = P._uniform_np(seed, 8, idx, 1)
+    assert not np.array_equal(ref, other)
+
+
+def test_the_table_gives_the_bits_of_the_noise_free_readings_at_most_poses(world, pm) -> None:
+    rng = np.random.default_rng(1)
+    sim = Simulator(world, rng=rng, noise=False)
+    agree = 0
+    n = 300
+    for _ in range(n):
+        pose = world.sample_pose(int(rng.integers(world.n_states)), rng)
+        sim.reset(pose)
+        want = bits(sim.readings(), CODER).astype(int)
+        x, y, th = pose
+        h = P._heading_bin(th, pm.n_headings)
+        j = min(int(y / pm.resolution_mm), pm.table.shape[1] - 1)
+        i = min(int(x / pm.resolution_mm), pm.table.shape[2] - 1)
+        agree += int(np.array_equal((pm.table[h, j, i] > 0.5).astype(int), want))
+    # the table is binned (4 mm, 5°): poses near a threshold may differ from their bin centre
+    assert agree >= 0.85 * n
+
+
+def test_the_table_sees_a_wall_ahead_and_nothing_in_the_open() -> None:
+    empty = load_map("empty")
+    pm = P.particle_map(empty, CODER)
+    res = pm.resolution_mm
+    h_east = P._heading_bin(0.0, pm.n_headings)
+    centre = pm.table[h_east, int(500 / res), int(500 / res)]
+    assert np.all(centre == 0.0)
+    # facing east 40 mm from the east wall's inner face (x = 990 − 10 border): front bit set
+    x = 1000.0 - 10.0 - 24.5 - 15.0
+    near = pm.table[h_east, int(500 / res), int(x / res)]
+    assert near[1] == 1.0 and near[3] == 0.0
+    assert near[0] == near[2]  # the diagonal sensors see it alike
+
+
+def test_noise_spreads_the_bit_probability_near_the_threshold(world) -> None:
+    a = P._p_at_least(240.0, 250.0, 0.9, 0.2, True)
+    assert 0.0 < a < 1.0
+    assert a == pytest.approx((1.1 - 250.0 / 240.0) / 0.2)
+    assert P._p_at_least(240.0, 250.0, 0.9, 0.2, False) == 0.0
+    assert P._p_at_least(3.0, 250.0, 0.9, 0.2, True) == 0.0  # background noise is < 7
+    # the mean of two sensors: symmetric around the threshold
+    m = P._p_pair(250.0, 250.0, 1, 250.0, 0.9, 0.2, True)
+    assert m == pytest.approx(0.5, abs=0.02)
+
+
+def test_particles_start_in_the_believed_state(pm, world) -> None:
+    b = np.zeros(world.n_states)
+    b[22] = 1.0
+    pf, meta = P.init_particles(pm, b, 300, seed=3)
+    assert int(meta[0]) == 300
+    states = {world.state_of(*p[:3]) for p in pf[:300]}
+    assert states == {22}
+    assert np.allclose(pf[:300, 3], 1.0 / 300)
+
+
+def _run_both(pm, world, ticks: int, commands, observations):
+    params = P.pack_params(pm, TRACKER)
+    b = np.full(world.n_states, 1.0 / world.n_states)
+    pf, meta = P.init_particles(pm, b, TRACKER.particles, seed=11)
+    ref_pf, ref_meta = pf.copy(), meta.copy()
+    scratch = np.zeros_like(pf)
+    stamps = np.zeros(P.n_bins(pm), dtype=np.int64)
+    belief = np.zeros(world.n_states)
+    counts = []
+    for t in range(ticks):
+        left, right = commands[t]
+        o = observations[t]
+        P.pf_step_nb(
+            pf, meta, np.uint64(11), t + 1, left, right, o, pm.table, params, pm.field,
+            pm.model, pm.free_xy, scratch, stamps, belief,
+        )  # fmt: skip
+        ref_pf, ref_meta, ref_b = P.pf_step_reference(
+            ref_pf, ref_meta, 11, t + 1, left, right, o, pm, params, world.n_states
+        )
+        n = int(meta[0])
+        assert int(ref_meta[0]) == n, t
+        assert np.array_equal(pf[:n], ref_pf[:n]), t
+        assert np.array_equal(meta, ref_meta), t
+        assert np.array_equal(belief, ref_b), t
+        counts.append(n)
+    return counts
+
+
+def test_the_compiled_step_equals_the_numpy_reference(pm, world) -> None:
+    rng = np.random.default_rng(5)
+    commands = [(8, 8) if t % 9 else (4, -4) for t in range(60)]
+    observations = [int(rng.integers(16)) if t % 5 == 0 else 2 for t in range(60)]
+    counts = _run_both(pm, world, 60, commands, observations)
+    # the test covers resamplings that change the count
+    assert len(set(counts)) > 2
+
+
+def test_particles_started_at_the_pose_follow_a_simulated_robot(world, pm) -> None:
+    rng = np.random.default_rng(3)
+    sim = Simulator(world, rng=rng)
+    pose = world.sample_pose(9, rng)
+    sim.reset(pose)
+    params = P.pack_params(pm, TRACKER)
+    b = np.full(world.n_states, 0.01 / (world.n_states - 1))
+    b[world.state_of(*pose)] = 0.99
+    pf, meta = P.init_particles(pm, b, TRACKER.particles, seed=5)
+    scratch = np.zeros_like(pf)
+    stamps = np.zeros(P.n_bins(pm), dtype=np.int64)
+    belief = np.zeros(world.n_states)
+    hits = 0
+    ticks = 600
+    for t in range(ticks):
+        r = sim.readings()
+        if max(r[1:5]) > 600:
+            left, right = 4, -4
+        elif (t // 50) % 4 == 3:
+            left, right = -4, 4
+        else:
+            left, right = 8, 8
+        sim.step(left, right)
+        o = encode(sim.readings(), CODER)
+        P.pf_step_nb(
+            pf, meta, np.uint64(5), t + 2, left, right, o, pm.table, params, pm.field,
+            pm.model, pm.free_xy, scratch, stamps, belief,
+        )  # fmt: skip
+        hits += int(np.argmax(belief)) == world.state_of(*sim.pose)
+    assert hits / ticks >= 0.8
+    # a sharp belief keeps few particles
+    assert int(meta[0]) <= 4 * TRACKER.particles_min
+
+
+def test_bad_tracker_settings_are_input_errors() -> None:
+    with pytest.raises(InputError, match="kind"):
+        TrackerConfig(kind="kalman")
+    with pytest.raises(InputError, match="particles_min"):
+        TrackerConfig(particles=10, particles_min=20)
+    with pytest.raises(InputError, match="bit_floor"):
+        TrackerConfig(bit_floor=0.5)
+    with pytest.raises(InputError, match="move_noise"):
+        TrackerConfig(move_noise=math.inf)
