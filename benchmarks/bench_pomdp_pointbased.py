@@ -7,7 +7,7 @@ memory of the process that read and solved that one problem). Every run is a fre
 pinned to one core, with one BLAS thread.
 
     python benchmarks/bench_pomdp_pointbased.py --problems tiger.95 4x3.95 --methods sarsop \\
-        --time-limit 60
+        --time-limit 60 [--option sweep_mode=policy ...]
 """
 
 from __future__ import annotations
@@ -47,10 +47,18 @@ def _find(data: Path, problem: str) -> Path:
     raise SystemExit(f"no file for problem {problem!r} in {data}")
 
 
-def _options(method: str, time_limit: float, epsilon: float | None) -> dict[str, Any]:
+def _options(
+    method: str, time_limit: float, epsilon: float | None, extra: list[str]
+) -> dict[str, Any]:
     opts: dict[str, Any] = {"time_limit": time_limit}
     if epsilon is not None:
         opts["epsilon"] = epsilon
+    for item in extra:
+        key, _, text = item.partition("=")
+        try:
+            opts[key] = json.loads(text)
+        except json.JSONDecodeError:
+            opts[key] = text
     return opts
 
 
@@ -107,6 +115,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--epsilon", type=float, default=None)
     parser.add_argument("--data", type=Path, default=DATA)
     parser.add_argument("--cpu", type=int, default=0, help="the one core to run on")
+    parser.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a solver option (VALUE read as JSON, else as a string); repeatable",
+    )
     args = parser.parse_args(argv)
     problems = [p for name in args.problems for p in (TABLE if name == "table" else [name])]
     ctx = mp.get_context("spawn")
@@ -114,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         path = _find(args.data, problem)
         for method in args.methods:
             queue = ctx.Queue()
-            opts = _options(method, args.time_limit, args.epsilon)
+            opts = _options(method, args.time_limit, args.epsilon, args.option)
             proc = ctx.Process(target=_run_one, args=(str(path), method, opts, args.cpu, queue))
             proc.start()
             proc.join()

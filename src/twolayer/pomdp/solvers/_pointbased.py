@@ -93,6 +93,13 @@ class PointModel:
     """CSR values of the stacked transitions."""
     O: np.ndarray
     """(A, S, Z) observation probabilities ``O[a, s', o]``."""
+    o_indptr: np.ndarray
+    """CSR row pointers of ``O`` as an (A·S, Z) matrix: row ``a·S + s'`` (the column numbering
+    of the stacked transitions) lists the observations possible after ``a`` in ``s'``."""
+    o_indices: np.ndarray
+    """CSR observation indices of those rows."""
+    o_data: np.ndarray
+    """CSR values ``O[a, s', o]`` of those rows."""
     start: np.ndarray
     """(S,) start belief."""
 
@@ -130,6 +137,8 @@ def prepare(model: POMDP) -> PointModel:
     for a in range(n_a):
         m = model.O[a]
         O[a] = m.toarray() if sp.issparse(m) else np.asarray(m)
+    o_rows = sp.csr_array(O.reshape(n_a * n_s, n_z))
+    o_rows.sort_indices()
     return PointModel(
         n_states=n_s,
         n_actions=n_a,
@@ -141,6 +150,9 @@ def prepare(model: POMDP) -> PointModel:
         t_indices=stacked.indices.astype(np.int64),
         t_data=stacked.data.astype(np.float64),
         O=O,
+        o_indptr=o_rows.indptr.astype(np.int64),
+        o_indices=o_rows.indices.astype(np.int64),
+        o_data=o_rows.data.astype(np.float64),
         start=np.asarray(model.start, dtype=np.float64),
     )
 
@@ -631,6 +643,11 @@ class PointSet:
         }
         return dropped
 
+    @property
+    def nnz(self) -> int:
+        """Stored entries of the point rows."""
+        return self._nnz
+
     def lower_corners(self, corner: np.ndarray) -> None:
         """Replace the corner values by ``corner`` (S,), each no higher than before.
 
@@ -839,6 +856,9 @@ def _lookahead_kernel(
     t_indices: np.ndarray,
     t_data: np.ndarray,
     obs: np.ndarray,
+    o_indptr: np.ndarray,
+    o_indices: np.ndarray,
+    o_data: np.ndarray,
     rew: np.ndarray,
     vt: np.ndarray,
     n_vec: int,
@@ -874,9 +894,8 @@ def _lookahead_kernel(
     probs = np.zeros(m - 1)
     for e in range(cols.shape[0]):
         a = cols[e] // n_s
-        s = cols[e] - a * n_s
-        for o in range(n_z):
-            probs[a * n_z + o] += vals[e] * obs[a, s, o]
+        for q in range(o_indptr[cols[e]], o_indptr[cols[e] + 1]):
+            probs[a * n_z + o_indices[q]] += vals[e] * o_data[q]
     # Only children with positive probability (and b itself, last) get a column.
     col_of = np.full(m, -1, dtype=np.int64)
     used = np.empty(m, dtype=np.int64)
@@ -894,10 +913,10 @@ def _lookahead_kernel(
         a = cols[e] // n_s
         s = cols[e] - a * n_s
         u = pos[s]
-        for o in range(n_z):
-            c = col_of[a * n_z + o]
+        for q in range(o_indptr[cols[e]], o_indptr[cols[e] + 1]):
+            c = col_of[a * n_z + o_indices[q]]
             if c >= 0:
-                wt[c, u] = vals[e] * obs[a, s, o]
+                wt[c, u] = vals[e] * o_data[q]
     for e in range(b_idx.shape[0]):
         wt[n_c - 1, pos[b_idx[e]]] = b_val[e]
     rewards = np.zeros(n_a)
@@ -926,6 +945,8 @@ def _lookahead_kernel(
                 for k in range(n_f):
                     fib[c, k] += x * fib_t[s, k]
                 up_c[c] += x * corner[s]
+        if n_vec == 0:
+            continue
         kb = 0
         vb = scores[0]
         for k in range(1, n_vec):
@@ -1016,6 +1037,80 @@ def _lookahead_kernel(
     return lo, up, best, probs, rewards, q_lo, q_up
 
 
+@numba.njit(cache=True)
+def _corner_round(
+    states: np.ndarray,
+    t_indptr: np.ndarray,
+    t_indices: np.ndarray,
+    t_data: np.ndarray,
+    obs: np.ndarray,
+    o_indptr: np.ndarray,
+    o_indices: np.ndarray,
+    o_data: np.ndarray,
+    rew: np.ndarray,
+    vt: np.ndarray,
+    fib_t: np.ndarray,
+    corner: np.ndarray,
+    p_indptr: np.ndarray,
+    p_indices: np.ndarray,
+    p_inv: np.ndarray,
+    p_delta: np.ndarray,
+    n_points: int,
+    c_indptr: np.ndarray,
+    c_rows: np.ndarray,
+    c_data: np.ndarray,
+    acc: np.ndarray,
+    mark: np.ndarray,
+    pos: np.ndarray,
+    discount: float,
+) -> int:
+    """Upper backups at the corners ``e_s`` of ``states``, in order, in place (Gauss-Seidel).
+
+    Each lowered corner ``c_s`` at once raises ``delta_i = v_i − c.b_i`` by
+    ``(c_s_old − c_s_new) b_i(s)`` for every point with mass at ``s`` (the CSC arrays
+    ``c_*`` of the point matrix), so every point keeps its value and the next corner's backup
+    already sees the lower corner. Returns the number of corners lowered.
+    """
+    one_idx = np.zeros(1, dtype=np.int64)
+    one_val = np.ones(1)
+    lowered = 0
+    for s in states:
+        one_idx[0] = s
+        q_up = _lookahead_kernel(
+            one_idx,
+            one_val,
+            t_indptr,
+            t_indices,
+            t_data,
+            obs,
+            o_indptr,
+            o_indices,
+            o_data,
+            rew,
+            vt,
+            0,
+            fib_t,
+            corner,
+            p_indptr,
+            p_indices,
+            p_inv,
+            p_delta,
+            n_points,
+            acc,
+            mark,
+            pos,
+            discount,
+        )[6]
+        new = q_up.max()
+        if new < corner[s] - 1e-12 * (1.0 + abs(corner[s])):
+            diff = corner[s] - new
+            corner[s] = new
+            for k in range(c_indptr[s], c_indptr[s + 1]):
+                p_delta[c_rows[k]] += diff * c_data[k]
+            lowered += 1
+    return lowered
+
+
 class Lookahead:
     """Both bounds at a belief and at all its successors, in one numba pass.
 
@@ -1053,6 +1148,9 @@ class Lookahead:
             pm.t_indices,
             pm.t_data,
             pm.O,
+            pm.o_indptr,
+            pm.o_indices,
+            pm.o_data,
             pm.R,
             al.vt,
             al.k,
@@ -1083,6 +1181,71 @@ class Lookahead:
         mass = vals[keep] * pm.O[action, states, observation]
         pos = mass > 0.0
         return states[pos], mass[pos] / mass[pos].sum()
+
+    def sample_child(
+        self, b_idx: np.ndarray, b_val: np.ndarray, action: int, rng: np.random.Generator
+    ) -> tuple[int, np.ndarray, np.ndarray]:
+        """``(o, b_ao)`` for ``o ~ P(o | b, a)``, the successor as a normalised sparse pair."""
+        pm = self.pm
+        cols, vals = _predict_stacked(
+            b_idx, b_val, pm.t_indptr, pm.t_indices, pm.t_data, self.scratch.acc, self.scratch.mark
+        )
+        lo, hi = action * pm.n_states, (action + 1) * pm.n_states
+        keep = (cols >= lo) & (cols < hi)
+        states = cols[keep] - lo
+        pred = vals[keep]
+        probs = pred @ pm.O[action, states, :]
+        o = int(rng.choice(probs.shape[0], p=probs / probs.sum()))
+        mass = pred * pm.O[action, states, o]
+        pos = mass > 0.0
+        return o, states[pos], mass[pos] / mass[pos].sum()
+
+    def corner_round(self, states: np.ndarray, deadline: float, *, chunk: int = 256) -> int:
+        """Upper backups at the corner beliefs ``e_s`` (Gauss-Seidel, see
+        :func:`_corner_round`), in chunks until ``deadline``; returns how many corners dropped.
+
+        ``V̄(e_s) ← max_a R[a, s] + γ Σ_o V̄(τ(e_s, a, o))`` is a valid upper bound whenever
+        ``V̄`` is, and a lower corner tightens the sawtooth everywhere.
+        """
+        pm, ps = self.pm, self.points
+        csc = sp.csr_array(
+            (ps.data[: ps.nnz], ps.indices[: ps.nnz], ps.indptr[: ps.n + 1]),
+            shape=(ps.n, pm.n_states),
+        ).tocsc()
+        c_indptr = csc.indptr.astype(np.int64)
+        c_rows = csc.indices.astype(np.int64)
+        c_data = csc.data
+        lowered = 0
+        for start in range(0, states.shape[0], chunk):
+            if time.perf_counter() > deadline:
+                break
+            lowered += _corner_round(
+                np.asarray(states[start : start + chunk], dtype=np.int64),
+                pm.t_indptr,
+                pm.t_indices,
+                pm.t_data,
+                pm.O,
+                pm.o_indptr,
+                pm.o_indices,
+                pm.o_data,
+                pm.R,
+                self.alphas.vt,
+                self.fib_t,
+                ps.corner,
+                ps.indptr,
+                ps.indices,
+                ps.inv,
+                ps.delta,
+                ps.n,
+                c_indptr,
+                c_rows,
+                c_data,
+                self.scratch.acc,
+                self.scratch.mark,
+                self.pos,
+                pm.discount,
+            )
+        return lowered
 
 
 class BeliefRows:

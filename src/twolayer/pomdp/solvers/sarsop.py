@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+import scipy.sparse as sp
 
 from twolayer.errors import InputError
 from twolayer.pomdp.model import POMDP
@@ -50,6 +51,7 @@ from twolayer.pomdp.solvers._pointbased import (
     Lookahead,
     PointModel,
     backed_vector,
+    belief_matrix,
     blind_lower_bound,
     check_options,
     fib_upper_bound,
@@ -116,6 +118,8 @@ class _Search:
         self.children: dict[tuple[int, int, int], int] = {}
         self.known: dict[tuple[bytes, bytes], int] = {self._key(*self.beliefs[0]): 0}
         self.backups = 0
+        self.visited: list[tuple[np.ndarray, np.ndarray]] = []
+        self.max_visited = 20_000
 
     @staticmethod
     def _key(b_idx: np.ndarray, b_val: np.ndarray) -> tuple[bytes, bytes]:
@@ -150,7 +154,10 @@ class _Search:
 
     def backup_lower(self, node: int) -> None:
         """A lower-bound backup at ``node`` alone (no sawtooth: about a third of the cost)."""
-        b_idx, b_val = self.beliefs[node]
+        self.backup_lower_at(*self.beliefs[node])
+
+    def backup_lower_at(self, b_idx: np.ndarray, b_val: np.ndarray) -> None:
+        """A lower-bound backup at the sparse belief ``(b_idx, b_val)``."""
         lo, _, best, _, _, q_lo, _ = self.look(b_idx, b_val, lower_only=True)
         self.backups += 1
         a = int(np.argmax(q_lo))
@@ -160,23 +167,40 @@ class _Search:
             vec = backed_vector(self.pm, a, best[a * n_z : (a + 1) * n_z], self.alphas.active)
             self.alphas.add(vec, a)
 
-    def backup_corners(self, states: np.ndarray, deadline: float) -> int:
-        """Upper backups at the corner beliefs ``e_s``; returns how many corners dropped.
+    def rollout(self, depth: int, rng: np.random.Generator) -> int:
+        """Simulate the lower bound's own policy from ``b0`` and back it up on the way back.
 
-        ``V̄(e_s) ← max_a R[a, s] + γ Σ_o V̄(τ(e_s, a, o))`` is a valid upper bound whenever
-        ``V̄`` is, and lower corners tighten the sawtooth everywhere.
+        At each step the action of the maximal vector is taken and the observation drawn from
+        ``P(o | b, a)``; the visited beliefs are then backed up (lower bound only) from the
+        last to the first and kept for pruning. Returns the number of backups.
         """
-        corner = self.points.corner.copy()
-        one = np.ones(1)
-        for s in states:
-            if time.perf_counter() > deadline:
+        al = self.alphas
+        b_idx, b_val = self.beliefs[0]
+        path = [(b_idx, b_val)]
+        for _ in range(depth):
+            k = int(np.argmax(b_val @ al.vt[b_idx, : al.k]))
+            _, n_idx, n_val = self.look.sample_child(b_idx, b_val, int(al.actions[k]), rng)
+            if np.array_equal(n_idx, b_idx) and np.allclose(n_val, b_val, rtol=0, atol=1e-12):
                 break
-            q_up = self.look(np.array([s], dtype=np.int64), one)[6]
-            corner[s] = min(corner[s], float(q_up.max()))
-        lowered = int(np.count_nonzero(corner < self.points.corner - 1e-12))
-        if lowered:
-            self.points.lower_corners(corner)
-        return lowered
+            b_idx, b_val = n_idx, n_val
+            path.append((b_idx, b_val))
+        for b in reversed(path):
+            self.backup_lower_at(*b)
+        self.visited.extend(path)
+        return len(path)
+
+    def prune_lower(self) -> None:
+        """Keep the vectors maximal at some tree node or recently simulated belief."""
+        mat = self.beliefs.matrix()
+        if self.visited:
+            recent = belief_matrix(self.visited[-self.max_visited :], self.pm.n_states)
+            mat = sp.csr_array(sp.vstack([mat, recent], format="csr"))
+            del self.visited[: -self.max_visited]
+        self.alphas.prune(mat)
+
+    def backup_corners(self, states: np.ndarray, deadline: float) -> int:
+        """Upper backups at the corner beliefs ``e_s``; returns how many corners dropped."""
+        return self.look.corner_round(states, deadline)
 
     def child(self, node: int, a: int, o: int) -> int:
         key = (node, a, o)
@@ -214,6 +238,7 @@ class SARSOP:
     lower_sweep: float = 1.0
     """After each trial, this many lower-bound-only backups per node of the trial's path, at
     belief nodes drawn uniformly from the tree (0: none)."""
+    sweep_mode: str = "tree"
     seed: int = 0
     """Seed of the draw of those nodes."""
     fib_epsilon: float = 1e-4
@@ -249,6 +274,8 @@ class SARSOP:
         trials, pruned_at, points_at = 0, search.alphas.k, 0
         corners = np.arange(pm.n_states if pm.n_states <= self.max_corners else 0)
         rng = np.random.default_rng(self.seed)
+        credit = 0.0
+        rate, floor = self.lower_sweep, self.lower_sweep / 8
         while up0 - lo0 > eps and time.perf_counter() < deadline:
             if self.max_trials is not None and trials >= self.max_trials:
                 break
@@ -258,19 +285,28 @@ class SARSOP:
             lo0, up0 = lo, up
             trials += 1
             n_extra = round(self.lower_sweep * len(path))
-            if n_extra and len(search.beliefs) > 1:
+            if n_extra and self.sweep_mode == "policy":
+                credit += rate * len(path)
+                before = lo0
+                while credit > 0 and time.perf_counter() < deadline:
+                    credit -= search.rollout(depth_cap, rng)
+                lo0 = max(lo0, search.alphas.value(*search.beliefs[0]))
+                if credit <= 0:
+                    gained = lo0 > before + 1e-9 * (1.0 + abs(before))
+                    rate = min(self.lower_sweep, 2 * rate) if gained else max(rate / 2, floor)
+            elif n_extra and len(search.beliefs) > 1:
                 for node in rng.integers(0, len(search.beliefs), size=n_extra):
                     search.backup_lower(int(node))
                 lo0 = max(lo0, search.alphas.value(*search.beliefs[0]))
             if search.alphas.k > max(self.prune_growth * pruned_at, pruned_at + 64):
-                search.alphas.prune(search.beliefs.matrix())
+                search.prune_lower()
                 pruned_at = search.alphas.k
             if search.points.n > max(self.prune_growth * points_at, points_at + 256):
                 search.points.prune(pm.n_states)
                 points_at = search.points.n
             if corners.size and self.corner_every and trials % self.corner_every == 0:
                 search.backup_corners(corners, deadline)
-        search.alphas.prune(search.beliefs.matrix())
+        search.prune_lower()
         vectors, actions = search.alphas.policy_arrays()
         policy = AlphaVectorPolicy(vectors, actions)
         gap = up0 - lo0
