@@ -115,7 +115,7 @@ M_ACT = M_SENSOR + 3 * N_SENSORS  # actuator fault table (2, 2)
 M_REACH = M_ACT + 4  # (8, 3): sensor x, y in the robot frame [mm], reach [mm]
 M_PROBES = M_REACH + 3 * N_SENSORS  # probe table (8, 15, 3)
 M_PDIST = M_PROBES + 3 * N_PROBE_POINTS * N_SENSORS  # (8, 15): probe-sensor distance [mm]
-M_RING = M_PDIST + N_PROBE_POINTS * N_SENSORS  # ring offsets (M, 2) [mm], then (M,) arc
+M_RING = M_PDIST + N_PROBE_POINTS * N_SENSORS  # ring (M, 2) [mm], arc (M,) [mm], step [mm]
 
 TURN_PER_UNIT = MM_PER_SPEED_UNIT_PER_TICK / WHEEL_BASE_MM / 2.0
 """Half-turn per tick per unit of (R − L) [rad]: 1/200."""
@@ -168,10 +168,12 @@ def pack_model(
 
     Besides the inputs it stores each probe's distance from its sensor and each sensor's reach
     (its farthest probe's distance) [mm], with which the kernels skip probes and sensors that
-    cannot hit anything, and after the ring the length of the polyline through the ring
-    points from the first one to each [mm] (M,): the points i < j lie at most
-    ``arc[j] − arc[i]`` apart, so a free ring point of clearance c clears the following points
-    up to that length (:func:`ring_hits`).
+    cannot hit anything; after the ring the length of the polyline through the ring points
+    from the first one to each [mm] (M,), and last the longest step between consecutive ring
+    points [mm] (one number, h): the points i < j lie at most (j − i)·h apart, so a free ring
+    point of clearance c clears the ⌈c / h⌉ − 1 points after it (:func:`ring_hits`). (The
+    kernels use h; the polyline keeps the layout of earlier versions, so that compiled code
+    cached against it stays valid.)
     """
     probes = np.asarray(probes, float).reshape(N_SENSORS, N_PROBE_POINTS, 3)
     ring = np.asarray(ring, float).reshape(-1, 2)
@@ -182,9 +184,9 @@ def pack_model(
     reach[:, :2] = SENSOR_POSES[:, :2]
     reach[:, 2] = pdist.max(axis=1)
     n_ring = ring.shape[0]
-    arc = np.zeros(n_ring)
-    if n_ring > 1:
-        arc[1:] = np.cumsum(np.hypot(np.diff(ring[:, 0]), np.diff(ring[:, 1])))
+    steps = np.hypot(np.diff(ring[:, 0]), np.diff(ring[:, 1]))
+    arc = np.concatenate([[0.0], np.cumsum(steps)])
+    step = float(steps.max()) if n_ring > 1 else 1.0
     x0, y0, cell, rows, cols = (0.0, 0.0, 1.0, 0, 0) if state_grid is None else state_grid
     head = [
         1.0 / resolution_mm,
@@ -207,6 +209,7 @@ def pack_model(
             (pdist * _SKIP_MARGIN).ravel(),
             ring.ravel(),
             arc * _SKIP_MARGIN,
+            [step * _SKIP_MARGIN],
         ]
     )
 
@@ -263,7 +266,7 @@ def clearance_field(
     return np.ascontiguousarray(np.where(dist > 0, stored, 0.0), dtype=np.uint8)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def wrap_angle(theta: float) -> float:
     """theta wrapped to (−π, π] [rad]; exact for |theta| < 3π."""
     if theta > math.pi:
@@ -273,7 +276,7 @@ def wrap_angle(theta: float) -> float:
     return theta
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def field_at(field: np.ndarray, inv_res: float, px: float, py: float) -> float:
     """The clearance bound [mm] at the point (px, py) [mm]: −1 when occupied or outside."""
     fx = px * inv_res
@@ -283,7 +286,7 @@ def field_at(field: np.ndarray, inv_res: float, px: float, py: float) -> float:
     return field[int(fy), int(fx)] - 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def state_of(model: np.ndarray, x: float, y: float, theta: float) -> int:
     """The abstract state 4·position + heading of a pose, −1 off the state grid (or none).
 
@@ -311,19 +314,17 @@ def state_of(model: np.ndarray, x: float, y: float, theta: float) -> int:
     return 4 * position + heading
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _ring_next(model: np.ndarray, i: int, n_ring: int, clear: float) -> int:
-    """The first ring point after point i that its clearance ``clear`` [mm] does not clear:
-    the first j > i with ``arc[j] − arc[i]`` (times the safety factor) ≥ ``clear``."""
-    arc0 = M_RING + 2 * n_ring
-    limit = model[arc0 + i] + clear
-    j = i + 1
-    while j < n_ring and model[arc0 + j] < limit:
-        j += 1
-    return j
+    """The first ring point after point i that its clearance ``clear`` ≥ 0 [mm] does not
+    clear: the first j > i with (j − i)·h ≥ ``clear``, h the longest ring step (times the
+    safety factor). One division instead of a walk along the ring; rounding in it can only
+    make j smaller, i.e. skip fewer points."""
+    jump = math.ceil(clear / model[M_RING + 3 * n_ring])
+    return i + max(jump, 1)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def ring_hits(
     field: np.ndarray, model: np.ndarray, x: float, y: float, c: float, s: float
 ) -> tuple[int, bool, float, float]:
@@ -361,7 +362,7 @@ def ring_hits(
     return n_hits, end_hit, sx, sy
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def ring_clear(field: np.ndarray, model: np.ndarray, x: float, y: float) -> bool:
     """Whether no ring test point of a robot centred at (x, y) [mm] hits an obstacle."""
     inv_res = model[M_INV_RES]
@@ -377,7 +378,7 @@ def ring_clear(field: np.ndarray, model: np.ndarray, x: float, y: float) -> bool
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _move(
     field: np.ndarray,
     model: np.ndarray,
@@ -394,11 +395,13 @@ def _move(
     theta = state[S_THETA]
     half = (right - left) * TURN_PER_UNIT * u_turn
     mid = theta + half
+    new_theta = wrap_angle(mid + half)
+    state[S_THETA] = new_theta
+    if right + left == 0:
+        return False  # no move (dx, dy would be ±0; no trig needed)
     dist = (right + left) * MOVE_PER_UNIT
     dx = dist * math.cos(mid) * u_x
     dy = dist * math.sin(mid) * u_y
-    new_theta = wrap_angle(mid + half)
-    state[S_THETA] = new_theta
     if dx == 0.0 and dy == 0.0:
         return False  # the ring is fixed in the world: turning on the spot cannot collide
     n_hits = 0
@@ -433,16 +436,16 @@ def _move(
     return True
 
 
-@njit(cache=True)
-def _sense_raw(field: np.ndarray, model: np.ndarray, state: np.ndarray, buf: np.ndarray) -> None:
+@njit(cache=True, inline="always")
+def _sense_raw(field: np.ndarray, model: np.ndarray, state: np.ndarray) -> None:
     """The noise-free readings at the state's pose into ``state[S_RAW:]``, marked valid.
 
     A sensor whose own clearance exceeds its reach reads 0 without probing. Otherwise each ray
     starts at its first probe not nearer to the sensor than that clearance (the nearer ones
     are free) and transforms and looks up its probes one by one up to the first hit. In the
     office map a sensed robot probes 6.5 sensors but looks up only 22 probes in all, so the
-    probes are transformed only when looked up (``buf`` is unused, kept for the signature);
-    this measured 1.6x faster than transforming all 15 probes of a probed sensor first.
+    probes are transformed only when looked up; this measured 1.6x faster than transforming
+    all 15 probes of a probed sensor first.
     """
     inv_res = model[M_INV_RES]
     x = state[S_X]
@@ -479,34 +482,35 @@ def _sense_raw(field: np.ndarray, model: np.ndarray, state: np.ndarray, buf: np.
     state[S_RAW_OK] = 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sense_row(model: np.ndarray, state: np.ndarray, rand: np.ndarray) -> None:
     """The 8 faulty, noisy readings from ``state[S_RAW:]`` into ``state[S_READ:]``; ``rand``
-    is one row of 21 or, when no sensor has Gaussian noise, of 13 columns."""
+    is one row of 21 or, when no sensor has Gaussian noise, of 13 columns.
+
+    The loop over the sensors has no branches (selects only); the Gaussian term is added
+    only for a sensor with a nonzero std (adding 0 · a finite normal would change no bit)."""
     noise = model[M_NOISE] != 0.0
     has_normals = rand.shape[0] > N_NOISE
+    if not has_normals:
+        for k in range(N_SENSORS):
+            if model[M_SENSOR + N_SENSORS + k] != 0.0:
+                raise ValueError("a sensor has Gaussian noise but the random row has no normals")
     for k in range(N_SENSORS):
         total = state[S_RAW + k]
-        if noise:
-            u = rand[U_IR + k]
-            if total < IR_NOISE_FLOOR:
-                total = math.floor(u * IR_NOISE_FLOOR)
-            else:
-                total = min(total * (IR_LO + IR_SPAN * u), IR_MAX)
-        scale = model[M_SENSOR + k]
+        u = rand[U_IR + k]
+        low = math.floor(u * IR_NOISE_FLOOR)
+        high = min(total * (IR_LO + IR_SPAN * u), IR_MAX)
+        noisy = low if total < IR_NOISE_FLOOR else high
+        total = noisy if noise else total
         std = model[M_SENSOR + N_SENSORS + k]
+        if has_normals:
+            total = total + std * rand[N_NOISE + k] if std != 0.0 else total
+        value = min(max(total, 0.0), IR_MAX) * model[M_SENSOR + k]
         override = model[M_SENSOR + 2 * N_SENSORS + k]
-        if std != 0.0:  # adding 0 · (a finite normal) would change no bit
-            if not has_normals:
-                raise ValueError("a sensor has Gaussian noise but the random row has no normals")
-            total = total + std * rand[N_NOISE + k]
-        value = min(max(total, 0.0), IR_MAX) * scale
-        if override >= 0.0:
-            value = override
-        state[S_READ + k] = value
+        state[S_READ + k] = override if override >= 0.0 else value
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _fail(command: int, delta: float, probability: float, u: float) -> int:
     if u < probability:
         d = int(delta)
@@ -517,7 +521,7 @@ def _fail(command: int, delta: float, probability: float, u: float) -> int:
     return command
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _act(
     field: np.ndarray,
     model: np.ndarray,
@@ -560,7 +564,7 @@ def _act(
     return bump, fresh
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _step_row(
     field: np.ndarray,
     model: np.ndarray,
@@ -568,11 +572,10 @@ def _step_row(
     left: int,
     right: int,
     rand: np.ndarray,
-    buf: np.ndarray,
 ) -> bool:
     bump, fresh = _act(field, model, state, left, right, rand)
     if fresh:
-        _sense_raw(field, model, state, buf)
+        _sense_raw(field, model, state)
     _sense_row(model, state, rand)
     return bump
 
@@ -588,7 +591,7 @@ def sense(
     """Readings and abstract state at the state's pose, without moving, from random row ``t``
     (only the IR and sensor-noise columns are used)."""
     state[S_STATE] = state_of(model, state[S_X], state[S_Y], state[S_THETA])
-    _sense_raw(field, model, state, np.empty((2, N_PROBE_POINTS)))
+    _sense_raw(field, model, state)
     _sense_row(model, state, rand[t])
 
 
@@ -603,12 +606,11 @@ def sense_rows(
 ) -> None:
     """:func:`sense` for the robots ``robots`` (M,) of ``states`` (N, STATE_SIZE), robot i with
     row i of ``rand[t]`` ((K, N, 21) or (K, N, 13)); the other robots are left alone."""
-    buf = np.empty((2, N_PROBE_POINTS))
     for j in range(robots.shape[0]):
         i = robots[j]
         state = states[i]
         state[S_STATE] = state_of(model, state[S_X], state[S_Y], state[S_THETA])
-        _sense_raw(field, model, state, buf)
+        _sense_raw(field, model, state)
         _sense_row(model, state, rand[t, i])
 
 
@@ -634,7 +636,7 @@ def step(
 ) -> bool:
     """One tick of one robot with random row ``t`` of ``rand`` (K, 21); updates ``state`` and
     returns the bump flag."""
-    return _step_row(field, model, state, left, right, rand[t], np.empty((2, N_PROBE_POINTS)))
+    return _step_row(field, model, state, left, right, rand[t])
 
 
 @njit(cache=True)
@@ -651,9 +653,8 @@ def run_fixed(
     0..K−1; the state after every tick goes to ``states_out`` (K, STATE_SIZE). Returns the
     number of ticks that bumped."""
     n_bumps = 0
-    buf = np.empty((2, N_PROBE_POINTS))
     for t in range(lefts.shape[0]):
-        if _step_row(field, model, state, lefts[t], rights[t], rand[t], buf):
+        if _step_row(field, model, state, lefts[t], rights[t], rand[t]):
             n_bumps += 1
         for i in range(STATE_SIZE):
             states_out[t, i] = state[i]
@@ -677,9 +678,8 @@ def step_batch(
     (Sensing all robots together in branch-free, robot-minor loops was tried: numba does not
     vectorise the grid lookups, and it measured no faster than this loop.)"""
     n_bumps = 0
-    buf = np.empty((2, N_PROBE_POINTS))
     for i in range(states.shape[0]):
-        if _step_row(field, model, states[i], lefts[i], rights[i], rand[t, i], buf):
+        if _step_row(field, model, states[i], lefts[i], rights[i], rand[t, i]):
             n_bumps += 1
     return n_bumps
 
