@@ -238,6 +238,43 @@ def test_ring_kernels_skipping_by_clearance_agree_with_testing_every_ring_point(
     assert 0 < n_clear < 3000
 
 
+def test_skipping_by_the_longest_ring_step_is_exact_for_an_unevenly_spaced_ring() -> None:
+    rng = np.random.default_rng(13)
+    grid = cluttered_grid(13)
+    field = kernels.clearance_field(grid, RES)
+    angles = np.sort(rng.uniform(0.0, 2.0 * math.pi, 120))  # gaps from ~0 to several mm
+    ring = RING_RADIUS_MM * np.column_stack([np.cos(angles), np.sin(angles)])
+    model = kernels.pack_model(
+        RES,
+        probe_table(),
+        ring,
+        sensor_table(Faults()),
+        actuator_table(Faults()),
+        noise=True,
+        accel_limit=None,
+        state_grid=STATE_GRID,
+    )
+    n_clear = 0
+    for x, y in rng.uniform(0.0, grid.shape[1] * RES, (3000, 2)):
+        expected = not reference.occupied_points(
+            grid, 1.0 / RES, x + ring[:, 0], y + ring[:, 1]
+        ).any()
+        assert kernels.ring_clear(field, model, x, y) == expected
+        n_clear += expected
+    assert 0 < n_clear < 3000
+    k = 300
+    rand = random_rows(rng, (k,))
+    lefts, rights = commands(rng, k)
+    start = free_start(grid, rng)
+    fast, slow = start.copy(), start.copy()
+    out_fast = np.zeros((k, kernels.STATE_SIZE))
+    out_slow = np.zeros((k, kernels.STATE_SIZE))
+    bumps = kernels.run_fixed(field, model, fast, lefts, rights, rand, out_fast)
+    assert bumps == reference.run_fixed(grid, model, slow, lefts, rights, rand, out_slow)
+    assert bumps > 0
+    np.testing.assert_array_equal(out_fast, out_slow)
+
+
 def test_clearance_field_is_negative_exactly_on_obstacles_and_a_lower_bound_elsewhere() -> None:
     grid = cluttered_grid(3, n=60)
     field = kernels.clearance_field(grid, RES)

@@ -210,3 +210,24 @@ def test_place_moves_only_the_named_robots_and_bump_count_sums_the_bumps() -> No
         batch.place(np.array([3]), np.array([new_pose]))
     with pytest.raises(InputError):
         batch.place(np.array([0]), np.array([[1.0, 1.0, 0.0]]))  # overlaps the arena's edge
+
+
+def test_a_refused_place_names_the_problem_and_changes_no_robot() -> None:
+    starts = np.array([start_pose(s, seed=s) for s in (5, 6, 7)])
+    batch = BatchSimulator(OFFICE, 3, rng=np.random.default_rng(2))
+    batch.reset(starts)
+    batch.run(np.full((30, 3), 10), np.full((30, 3), 8))
+    before = batch._states.copy()
+    good = start_pose(40, seed=1)
+    cases = {
+        "indices": (np.array([0, 5]), np.array([good, good])),
+        "finite": (np.array([0, 1]), np.array([good, [good[0], good[1], np.inf]])),
+        "overlaps": (np.array([2, 0]), np.array([good, [1.0, 1.0, 0.0]])),
+    }
+    for words, (robots, poses) in cases.items():
+        with pytest.raises(InputError, match=words):
+            batch.place(robots, poses)
+        np.testing.assert_array_equal(batch._states, before)
+    placed = batch.place(np.array([2, 0]), np.array([good, good]))
+    assert tuple(placed.poses[0]) == tuple(placed.poses[2]) == tuple(good)
+    np.testing.assert_array_equal(placed.poses[1], before[1, :3])

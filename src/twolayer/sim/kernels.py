@@ -81,6 +81,7 @@ __all__ = [
     "clearance_field",
     "first_overlap",
     "pack_model",
+    "place_rows",
     "ring_clear",
     "run_batch",
     "run_fixed",
@@ -612,6 +613,48 @@ def sense_rows(
         state[S_STATE] = state_of(model, state[S_X], state[S_Y], state[S_THETA])
         _sense_raw(field, model, state)
         _sense_row(model, state, rand[t, i])
+
+
+@njit(cache=True)
+def place_rows(
+    field: np.ndarray,
+    model: np.ndarray,
+    states: np.ndarray,
+    robots: np.ndarray,
+    poses: np.ndarray,
+    rand: np.ndarray,
+    t: int,
+) -> int:
+    """Puts the robots ``robots`` (M,) of ``states`` (N, STATE_SIZE) at rest at ``poses``
+    ((M, 3): x [mm], y [mm], theta [rad], theta already wrapped) and senses them
+    (:func:`sense_rows`), provided every index is in 0..N−1 and every pose finite with a
+    clear ring (:func:`ring_clear`).
+
+    Returns:
+        −1 when done; else the first j that fails a check, and nothing is changed.
+    """
+    n = states.shape[0]
+    for j in range(robots.shape[0]):
+        x = poses[j, 0]
+        y = poses[j, 1]
+        if not (
+            0 <= robots[j] < n
+            and math.isfinite(x)
+            and math.isfinite(y)
+            and math.isfinite(poses[j, 2])
+            and ring_clear(field, model, x, y)
+        ):
+            return j
+    for j in range(robots.shape[0]):
+        state = states[robots[j]]
+        state[:] = 0.0
+        state[S_X] = poses[j, 0]
+        state[S_Y] = poses[j, 1]
+        state[S_THETA] = poses[j, 2]
+        state[S_STATE] = state_of(model, state[S_X], state[S_Y], state[S_THETA])
+        _sense_raw(field, model, state)
+        _sense_row(model, state, rand[t, robots[j]])
+    return -1
 
 
 @njit(cache=True)

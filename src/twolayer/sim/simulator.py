@@ -394,32 +394,26 @@ class BatchSimulator(_Core):
         if not self._ready:
             raise RuntimeError("call reset(poses) before place()")
         robots = np.asarray(robots)
-        poses = np.asarray(poses, dtype=float)
+        poses = np.array(poses, dtype=float)  # a copy: theta is wrapped in place
         if robots.ndim != 1 or poses.shape != (robots.shape[0], 3):
             raise InputError(
                 f"robots must be (M,) and poses (M, 3), got {robots.shape}, {poses.shape}"
             )
-        if robots.size and not (
-            np.issubdtype(robots.dtype, np.integer)
-            and robots.min() >= 0
-            and robots.max() < self.n_robots
-        ):
+        if robots.size and robots.dtype.kind not in "iu":
             raise InputError(f"robots must be indices in 0..{self.n_robots - 1}, got {robots}")
-        if not np.all(np.isfinite(poses)):
-            raise InputError(f"poses must be finite, got {poses[~np.isfinite(poses).all(1)]}")
-        xs = np.ascontiguousarray(poses[:, 0])
-        ys = np.ascontiguousarray(poses[:, 1])
-        bad = kernels.first_overlap(self._field, self._model, xs, ys)
-        if bad >= 0:
-            self._check_pose(poses[bad], f"pose of robot {robots[bad]}")  # raises
-        robots = robots.astype(np.int64)
-        self._states[robots] = 0.0
-        self._states[robots, 0] = xs
-        self._states[robots, 1] = ys
-        self._states[robots, 2] = [_wrap(theta) for theta in poses[:, 2].tolist()]
+        poses[:, 2] = [_wrap(v) if math.isfinite(v) else v for v in poses[:, 2].tolist()]
         if self._t >= self._block:
             self._refill()
-        kernels.sense_rows(self._field, self._model, self._states, robots, self._rand, self._t)
+        robots = robots.astype(np.int64, copy=False)
+        bad = kernels.place_rows(
+            self._field, self._model, self._states, robots, poses, self._rand, self._t
+        )
+        if bad >= 0:  # the kernel changed nothing; say what is wrong
+            if not 0 <= robots[bad] < self.n_robots:
+                raise InputError(f"robots must be indices in 0..{self.n_robots - 1}, got {robots}")
+            if not np.isfinite(poses[bad]).all():
+                raise InputError(f"poses must be finite, got {poses[bad]}")
+            self._check_pose(poses[bad], f"pose of robot {robots[bad]}")  # raises
         self._t += 1
         return self._result()
 
@@ -487,15 +481,14 @@ class BatchSimulator(_Core):
         return self._states[:, S_READ : S_READ + N_SENSORS].copy()
 
     def _result(self) -> BatchStepResult:
+        now = self._states.copy()  # one copy; the fields are views into it
         if self._state_in_kernel:
-            states = self._states[:, S_STATE].astype(np.int64)
+            states = now[:, S_STATE].astype(np.int64)
         else:
-            states = np.array(
-                [self.world.state_of(*p) for p in self._states[:, :3].tolist()], np.int64
-            )
+            states = np.array([self.world.state_of(*p) for p in now[:, :3].tolist()], np.int64)
         return BatchStepResult(
-            poses=self._states[:, :3].copy(),
-            readings=self._states[:, S_READ : S_READ + N_SENSORS].copy(),
-            bumps=self._states[:, S_BUMP] != 0.0,
+            poses=now[:, :3],
+            readings=now[:, S_READ : S_READ + N_SENSORS],
+            bumps=now[:, S_BUMP] != 0.0,
             states=states,
         )
