@@ -97,7 +97,8 @@ def _reference_episode(world, event_model, vectors, actions, tables, config, pos
         params = pack_params(pm, tcfg)
         seed = int(streams.pf_seed)
         pf, meta = init_particles(pm, b, tcfg.particles, seed)
-        pf, meta, b = pf_step_reference(pf, meta, seed, 1, 0, 0, o, pm, params, n_s)
+        pf, meta, b = pf_step_reference(pf, meta, seed, 1, 0, 0, 1, o, pm, params, n_s)
+        pend, pl, pr, po = 0, 0, 0, o
     else:
         b = b * lik[o]
         b /= b.sum()
@@ -111,6 +112,7 @@ def _reference_episode(world, event_model, vectors, actions, tables, config, pos
     out = []
     hand = config.hand
     over = 0
+    runs_on = tables is None or config.rl_run_on
     for _ in range(n):
         streams.ensure()
         qa_used = qa if tables is not None else -1
@@ -122,22 +124,33 @@ def _reference_episode(world, event_model, vectors, actions, tables, config, pos
         o = encode(readings, config.coder)
         old_ml = int(ts[TS_MOST_LIKELY])
         if particles:
-            pf, meta, b = pf_step_reference(
-                pf, meta, seed, len(out) + 2, int(left), int(right), o, pm, params, n_s
-            )
+            key = 2 * len(out) + 2
+            if pend > 0 and (int(left), int(right)) != (pl, pr):
+                pf, meta, b = pf_step_reference(
+                    pf, meta, seed, key, pl, pr, pend, po, pm, params, n_s
+                )
+                pend = 0
+            pl, pr = int(left), int(right)
+            pend += 1
+            if pend >= tcfg.update_ticks or o != po:
+                pf, meta, b = pf_step_reference(
+                    pf, meta, seed, key + 1, pl, pr, pend, o, pm, params, n_s
+                )
+                pend = 0
+            po = o
             new_ml = int(np.argmax(b))
             ts[TS_MOST_LIKELY] = new_ml
             reward = reward_of(event_model.expected, beh, old_ml, new_ml)
         else:
-            h0 = np.zeros((3, n_s)) if over > 0 and tables is None else None
+            h0 = np.zeros((3, n_s)) if over > 0 and runs_on else None
             b, reward = tracker_step(b, event_model, beh, o, tcfg, ts, hazard=h0)
         changed = int(ts[TS_MOST_LIKELY]) != old_ml
         replan = config.replan == "tick" or changed
         run_on = hand.forward_overshoot if beh == 0 else hand.turn_overshoot
-        if tables is None and over > 0:
+        if runs_on and over > 0:
             over -= 1
             replan = over == 0
-        elif tables is None and changed and run_on > 0:
+        elif runs_on and changed and run_on > 0:
             over = run_on
             replan = False
         new_beh = int(actions[np.argmax(b @ alpha_t)]) if replan else beh

@@ -53,7 +53,7 @@ def test_the_table_gives_the_bits_of_the_noise_free_readings_at_most_poses(world
         h = P._heading_bin(th, pm.n_headings)
         j = min(int(y / pm.resolution_mm), pm.table.shape[1] - 1)
         i = min(int(x / pm.resolution_mm), pm.table.shape[2] - 1)
-        agree += int(np.array_equal((pm.table[h, j, i] > 0.5).astype(int), want))
+        agree += int(np.array_equal((pm.table[h, j, i] > 127).astype(int), want))
     # the table is binned (4 mm, 5°): poses near a threshold may differ from their bin centre
     assert agree >= 0.85 * n
 
@@ -64,11 +64,11 @@ def test_the_table_sees_a_wall_ahead_and_nothing_in_the_open() -> None:
     res = pm.resolution_mm
     h_east = P._heading_bin(0.0, pm.n_headings)
     centre = pm.table[h_east, int(500 / res), int(500 / res)]
-    assert np.all(centre == 0.0)
+    assert np.all(centre == 0)
     # facing east 40 mm from the east wall's inner face (x = 990 − 10 border): front bit set
     x = 1000.0 - 10.0 - 24.5 - 15.0
     near = pm.table[h_east, int(500 / res), int(x / res)]
-    assert near[1] == 1.0 and near[3] == 0.0
+    assert near[1] == 255 and near[3] == 0
     assert near[0] == near[2]  # the diagonal sensors see it alike
 
 
@@ -106,11 +106,11 @@ def _run_both(pm, world, ticks: int, commands, observations):
         left, right = commands[t]
         o = observations[t]
         P.pf_step_nb(
-            pf, meta, np.uint64(11), t + 1, left, right, o, pm.table, params, pm.field,
+            pf, meta, np.uint64(11), t + 1, left, right, 1 + t % 3, o, pm.table, params, pm.field,
             pm.model, pm.free_xy, scratch, stamps, belief,
         )  # fmt: skip
         ref_pf, ref_meta, ref_b = P.pf_step_reference(
-            ref_pf, ref_meta, 11, t + 1, left, right, o, pm, params, world.n_states
+            ref_pf, ref_meta, 11, t + 1, left, right, 1 + t % 3, o, pm, params, world.n_states
         )
         n = int(meta[0])
         assert int(ref_meta[0]) == n, t
@@ -155,7 +155,7 @@ def test_particles_started_at_the_pose_follow_a_simulated_robot(world, pm) -> No
         sim.step(left, right)
         o = encode(sim.readings(), CODER)
         P.pf_step_nb(
-            pf, meta, np.uint64(5), t + 2, left, right, o, pm.table, params, pm.field,
+            pf, meta, np.uint64(5), t + 2, left, right, 1, o, pm.table, params, pm.field,
             pm.model, pm.free_xy, scratch, stamps, belief,
         )  # fmt: skip
         hits += int(np.argmax(belief)) == world.state_of(*sim.pose)

@@ -249,6 +249,8 @@ class TrackerConfig:
         turn_noise, move_noise: relative noise (half-width) of the particles' half-turns
             and moves.
         heading_jitter: additive heading noise (half-width) per half-turn [rad].
+        update_ticks: the particle tracker updates when the observation or the wheel
+            command changes and at least every this many ticks (≥ 1; 1 = every tick).
     """
 
     kind: str = "particles"
@@ -262,10 +264,11 @@ class TrackerConfig:
     particles_min: int = 128
     particles_per_bin: int = 8
     inject: int = 2
-    bit_floor: float = 0.05
+    bit_floor: float = 0.35
     turn_noise: float = 0.1
     move_noise: float = 0.2
     heading_jitter: float = 0.005
+    update_ticks: int = 4
 
     def __post_init__(self) -> None:
         if self.kind not in ("particles", "event"):
@@ -279,6 +282,8 @@ class TrackerConfig:
             )
         if int(self.particles) > 1 << 18:
             raise InputError(f"TrackerConfig.particles must be <= {1 << 18}, got {self.particles}")
+        if int(self.update_ticks) < 1:
+            raise InputError(f"TrackerConfig.update_ticks must be >= 1, got {self.update_ticks}")
         if int(self.particles_per_bin) < 1 or int(self.inject) < 0:
             raise InputError("TrackerConfig needs particles_per_bin >= 1 and inject >= 0")
         if not 0.0 < self.bit_floor < 0.5:
@@ -326,6 +331,10 @@ class ControllerConfig:
         start_confidence: the tracker's start belief when none is given: this mass on the
             true state of the start pose, the rest spread evenly (the experimenter places
             the robot in a known state, as the data collection does); 0 = uniform, in [0, 1).
+        rl_run_on: whether the planner also keeps an RL module active for the hand-coded
+            configuration's ``turn_overshoot`` / ``forward_overshoot`` ticks after the
+            most-likely state changed before it chooses again (the hand-coded behaviours
+            always run on).
     """
 
     coder: CoderConfig = field(default_factory=CoderConfig)
@@ -336,6 +345,7 @@ class ControllerConfig:
     max_ticks: int = 5000
     replan: str = "event"
     start_confidence: float = 0.9
+    rl_run_on: bool = True
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.start_confidence < 1.0:

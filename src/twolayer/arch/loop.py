@@ -84,9 +84,12 @@ _BLOCK = 1024
 """Most rows of random draws per block (any value gives the same result)."""
 
 # controller state ``cs`` (int64): behaviour, RL state row, RL action, ticks, hits, ticks
-# since the behaviour's activation, the forward behaviour's odometry, overshoot ticks left
+# since the behaviour's activation, the forward behaviour's odometry, overshoot ticks left,
+# then the particle tracker's
 _C_BEH, _C_QS, _C_QA, _C_TICKS, _C_HITS, _C_AGE, _C_TURNED, _C_OVER = 0, 1, 2, 3, 4, 5, 6, 7
-_C_SIZE = 8
+# the particle tracker's pending ticks, their command and the last observation it used
+_C_PEND, _C_PL, _C_PR, _C_PO = 8, 9, 10, 11
+_C_SIZE = 12
 # kernel status
 _ST_BLOCK, _ST_EVENT, _ST_GOAL, _ST_TIMEOUT = 0, 1, 2, 3
 
@@ -235,6 +238,7 @@ def _tick_loop(
     pf_free: np.ndarray,
     pf_scratch: np.ndarray,
     pf_stamps: np.ndarray,
+    pf_every: int,
     alpha_t: np.ndarray,
     policy_actions: np.ndarray,
     acc: np.ndarray,
@@ -278,10 +282,27 @@ def _tick_loop(
         over = cs[_C_OVER]
         age += 1
         if pf_on:
-            pf_step_nb(
-                pf, pf_meta, pf_seed, cs[_C_TICKS] + 2, left, right, o, pf_table, pf_params,
-                pf_field, pf_model, pf_free, pf_scratch, pf_stamps, belief,
-            )  # fmt: skip
+            # the particles move in batches of ticks with one command (see particles.py)
+            pend = cs[_C_PEND]
+            key = 2 * cs[_C_TICKS] + 2
+            if pend > 0 and (left != cs[_C_PL] or right != cs[_C_PR]):
+                pf_step_nb(
+                    pf, pf_meta, pf_seed, key, cs[_C_PL], cs[_C_PR], pend, cs[_C_PO],
+                    pf_table, pf_params, pf_field, pf_model, pf_free, pf_scratch, pf_stamps,
+                    belief,
+                )  # fmt: skip
+                pend = 0
+            cs[_C_PL] = left
+            cs[_C_PR] = right
+            pend += 1
+            if pend >= pf_every or o != cs[_C_PO]:
+                pf_step_nb(
+                    pf, pf_meta, pf_seed, key + 1, left, right, pend, o, pf_table, pf_params,
+                    pf_field, pf_model, pf_free, pf_scratch, pf_stamps, belief,
+                )  # fmt: skip
+                pend = 0
+            cs[_C_PEND] = pend
+            cs[_C_PO] = o
             ml = _argmax(belief)
             ts[TS_MOST_LIKELY] = ml
             reward = 0 if ml == old_ml else (1 if ml == expected[beh, old_ml] else -1)
@@ -310,7 +331,7 @@ def _tick_loop(
                 age = 0
             else:
                 new_beh = beh
-        elif not use_rl and ml != old_ml and (forward_overshoot if beh == 0 else overshoot) > 0:
+        elif ml != old_ml and (forward_overshoot if beh == 0 else overshoot) > 0:
             # the behaviour goes on past the state change
             cs[_C_OVER] = forward_overshoot if beh == 0 else overshoot
             new_beh = beh
@@ -620,7 +641,7 @@ def _make_episode(
         pf_scratch = np.zeros_like(pf)
         pf_stamps = np.zeros(n_bins(pm), dtype=np.int64)
         pf_step_nb(
-            pf, pf_meta, streams.pf_seed, 1, 0, 0, o0, pm.table, pf_params, pm.field,
+            pf, pf_meta, streams.pf_seed, 1, 0, 0, 1, o0, pm.table, pf_params, pm.field,
             pm.model, pm.free_xy, pf_scratch, pf_stamps, belief,
         )  # fmt: skip
         pf_arrays = (pm.table, pf_params, pm.field, pm.model, pm.free_xy)
@@ -637,6 +658,7 @@ def _make_episode(
     u0 = streams.first
     cs = np.zeros(_C_SIZE, dtype=np.int64)
     cs[_C_BEH] = beh0
+    cs[_C_PO] = o0
     if use_rl:
         assert q_tables is not None
         qc = q_tables.config
@@ -652,6 +674,7 @@ def _make_episode(
         edges = np.zeros(1)
         q_alpha, q_gamma, q_eps, terminal = 0.0, 0.0, 0.0, False
     n_rec = max_ticks if record else 1
+    run_on = not use_rl or config.rl_run_on
     args = (
         field,
         model,
@@ -661,8 +684,8 @@ def _make_episode(
         float(coder.threshold),
         config.hand.pack(),
         0 if use_rl else config.hand.turn_ticks,
-        0 if use_rl else int(config.hand.turn_overshoot),
-        0 if use_rl else int(config.hand.forward_overshoot),
+        int(config.hand.turn_overshoot) if run_on else 0,
+        int(config.hand.forward_overshoot) if run_on else 0,
         event_model.T,
         hazard,
         np.ones_like(hazard),
@@ -683,6 +706,7 @@ def _make_episode(
         *pf_arrays,
         pf_scratch,
         pf_stamps,
+        int(tc.update_ticks),
         alpha_t,
         p_actions,
         acc,

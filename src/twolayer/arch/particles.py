@@ -14,11 +14,16 @@ It uses only what the planning layer is entitled to: the map (the paper's planne
 map of the environment"), the wheel commands the low level issued (the controller's own
 output, not the wheel encoders) and the 4 observation bits of the coder.
 
-Per tick, with the commanded wheel speeds (L, R) and the observation o after the tick:
+Per update, with the commanded wheel speeds (L, R) of the m ticks since the last update and
+the observation o after them (the loop updates when the observation or the command changes,
+and at least every ``update_ticks`` ticks; m = 1 is one tick):
 
 1. motion: every particle moves by the simulator's kinematics (DESIGN.md §3) with widened
-   noise: each half-turn is ``(R − L)/200 · (1 + turn_noise·(2u₀ − 1)) + jitter·(2u₂ − 1)``
-   [rad], the move ``(R + L)/4 · (1 + move_noise·(2u₁ − 1))`` [mm]; a particle whose new
+   noise: each half-turn is ``h = (R − L)/200 · (1 + turn_noise·(2u₀ − 1)) + jitter·(2u₂ −
+   1)/√m`` [rad], the move ``(R + L)/4 · (1 + move_noise·(2u₁ − 1))`` [mm]; m ticks compose
+   to a turn of m·h, a move of ``(R + L)/4 · sin(m·h₀)/sin(h₀)`` (h₀ the noise-free
+   half-turn; m when h₀ = 0) along the heading reached, and a second turn of m·h — exact for
+   the noise-free motion, and for m = 1 the simulator's own tick; a particle whose new
    centre puts the simulator's collision ring on an obstacle keeps its position and takes
    the new heading (a bump);
 2. correction: each weight is multiplied by ``Π_i p_i^bit_i (1 − p_i)^(1 − bit_i)``, where
@@ -141,15 +146,30 @@ def _uniform_np(seed: np.uint64, tick: int, index: np.ndarray, draw: int) -> np.
 
 # ---- the observation table and the free poses --------------------------------------------
 
+_Q_LEVELS = 255
+_Q_INV = 1.0 / _Q_LEVELS
+"""The table holds each probability as the nearest of 0, 1/255, ..., 1 (one byte)."""
+
+_TRIG_N = 4096
+_TRIG_ANGLES = -math.pi + np.arange(_TRIG_N) * (2.0 * math.pi / _TRIG_N)
+_COS = np.cos(_TRIG_ANGLES)
+_SIN = np.sin(_TRIG_ANGLES)
+"""Cosine and sine at 4096 headings: a particle moves along the nearest (within 0.8 mrad)."""
+
+
+@njit(cache=True)
+def _trig_index(theta: float) -> int:
+    return math.floor((theta + math.pi) * (_TRIG_N / (2.0 * math.pi)) + 0.5) % _TRIG_N
+
 
 @dataclass(frozen=True, eq=False)
 class ParticleMap:
     """What the particle tracker knows of a map and a coder.
 
     Attributes:
-        table: (H, NY, NX, 4) float64, P(bit_i = 1) at the pose bin (heading bin h,
-            y bin j, x bin i) for the pseudo-sensors in bit order, under the simulator's IR
-            noise (0/1 without noise). Heading bin h covers
+        table: (H, NY, NX, 4) uint8, 255 · P(bit_i = 1) (rounded) at the pose bin (heading
+            bin h, y bin j, x bin i) for the pseudo-sensors in bit order, under the
+            simulator's IR noise (0/1 without noise). Heading bin h covers
             ``[−π + h·2π/H, −π + (h + 1)·2π/H)``; x/y bins are ``resolution_mm`` wide from 0.
         resolution_mm: the x/y bin width [mm].
         free_xy: (M, 2) centres [mm] of the x/y bins whose pose is collision-free, sorted
@@ -288,12 +308,12 @@ def particle_map(
     ny_grid, nx_grid = world.grid.shape
     n_x = math.ceil(nx_grid * res_grid / resolution_mm)
     n_y = math.ceil(ny_grid * res_grid / resolution_mm)
-    table = np.zeros((int(n_headings), n_y, n_x, N_PSEUDO), dtype=np.float32)
+    probs = np.zeros((int(n_headings), n_y, n_x, N_PSEUDO))
     lo, hi = IR_NOISE_RANGE
     _fill_table(
         field,
         model,
-        table,
+        probs,
         float(resolution_mm),
         coder.pair_array(),
         coder.combine_code,
@@ -302,6 +322,7 @@ def particle_map(
         float(hi - lo),
         bool(noise),
     )
+    table = np.rint(probs * _Q_LEVELS).astype(np.uint8)
     xs = (np.arange(n_x) + 0.5) * resolution_mm
     ys = (np.arange(n_y) + 0.5) * resolution_mm
     mx, my = np.meshgrid(xs, ys)
@@ -441,7 +462,7 @@ def _likelihood(
     floor = params[_P_FLOOR]
     lik = 1.0
     for b in range(N_PSEUDO):
-        p = min(max(table[h, j, i, b], floor), 1.0 - floor)
+        p = min(max(table[h, j, i, b] * _Q_INV, floor), 1.0 - floor)
         lik *= p if (o >> b) & 1 else 1.0 - p
     return lik
 
@@ -469,6 +490,7 @@ def pf_step_nb(
     tick: int,
     left: int,
     right: int,
+    ticks: int,
     o: int,
     table: np.ndarray,
     params: np.ndarray,
@@ -486,8 +508,10 @@ def pf_step_nb(
             ``meta[0]`` rows are live.
         meta: (3,) live count, ℓ_slow, ℓ_fast.
         seed, tick: the counter-based generator's key (``tick`` ≥ 1).
-        left, right: the commanded wheel speeds of the tick.
-        o: the observation after the tick (0..15).
+        left, right: the commanded wheel speeds of the ticks.
+        ticks: how many ticks (≥ 1) ran with that command since the last update: the
+            particles move by their composition (module docstring).
+        o: the observation after the last of them (0..15).
         table, params, field, model, free_xy: :class:`ParticleMap` arrays and
             :func:`pack_params`.
         scratch: (n_max, 4) work space.
@@ -497,21 +521,24 @@ def pf_step_nb(
     n = int(meta[_M_N])
     half0 = (right - left) / 200.0
     move0 = (right + left) / 4.0
+    fm = float(ticks)
+    chord = fm if half0 == 0.0 else math.sin(fm * half0) / math.sin(half0)
     turn_noise = params[_P_TURN]
     move_noise = params[_P_MOVE]
-    jitter = params[_P_JITTER]
+    jitter = params[_P_JITTER] / math.sqrt(fm)
     finv = params[_P_FIELD_INV_RES]
     total = 0.0
     for i in range(n):
         u0 = uniform(seed, tick, i, 0)
         u1 = uniform(seed, tick, i, 1)
         u2 = uniform(seed, tick, i, 2)
-        half = half0 * (1.0 + turn_noise * (2.0 * u0 - 1.0)) + jitter * (2.0 * u2 - 1.0)
+        half = fm * (half0 * (1.0 + turn_noise * (2.0 * u0 - 1.0)) + jitter * (2.0 * u2 - 1.0))
         theta = pf[i, 2] + half
-        d = move0 * (1.0 + move_noise * (2.0 * u1 - 1.0))
+        d = move0 * (1.0 + move_noise * (2.0 * u1 - 1.0)) * chord
         if d != 0.0:
-            x = pf[i, 0] + d * math.cos(theta)
-            y = pf[i, 1] + d * math.sin(theta)
+            k = _trig_index(theta)
+            x = pf[i, 0] + d * _COS[k]
+            y = pf[i, 1] + d * _SIN[k]
             if kernels.ring_clear(field, model, x, y):
                 pf[i, 0] = x
                 pf[i, 1] = y
@@ -605,6 +632,7 @@ def pf_step_reference(
     tick: int,
     left: int,
     right: int,
+    ticks: int,
     o: int,
     pm: ParticleMap,
     params: np.ndarray,
@@ -620,13 +648,16 @@ def pf_step_reference(
     u0 = _uniform_np(seed64, tick, idx, 0)
     u1 = _uniform_np(seed64, tick, idx, 1)
     u2 = _uniform_np(seed64, tick, idx, 2)
-    half = (right - left) / 200.0 * (1.0 + params[_P_TURN] * (2.0 * u0 - 1.0)) + params[
-        _P_JITTER
-    ] * (2.0 * u2 - 1.0)
+    half0 = (right - left) / 200.0
+    fm = float(ticks)
+    chord = fm if half0 == 0.0 else math.sin(fm * half0) / math.sin(half0)
+    jitter = params[_P_JITTER] / math.sqrt(fm)
+    half = fm * (half0 * (1.0 + params[_P_TURN] * (2.0 * u0 - 1.0)) + jitter * (2.0 * u2 - 1.0))
     theta = live[:, 2] + half
-    d = (right + left) / 4.0 * (1.0 + params[_P_MOVE] * (2.0 * u1 - 1.0))
-    cos = np.array([math.cos(v) for v in theta])
-    sin = np.array([math.sin(v) for v in theta])
+    d = (right + left) / 4.0 * (1.0 + params[_P_MOVE] * (2.0 * u1 - 1.0)) * chord
+    k = np.floor((theta + math.pi) * (_TRIG_N / (2.0 * math.pi)) + 0.5).astype(np.int64) % _TRIG_N
+    cos = _COS[k]
+    sin = _SIN[k]
     x = live[:, 0] + d * cos
     y = live[:, 1] + d * sin
     finv = params[_P_FIELD_INV_RES]
@@ -646,7 +677,7 @@ def pf_step_reference(
     h = np.clip(((live[:, 2] + math.pi) * (n_h / (2.0 * math.pi))).astype(np.int64), 0, n_h - 1)
     j = np.minimum(np.where(live[:, 1] > 0, live[:, 1] * inv, 0).astype(np.int64), n_y - 1)
     i = np.minimum(np.where(live[:, 0] > 0, live[:, 0] * inv, 0).astype(np.int64), n_x - 1)
-    p = np.clip(table[h, j, i], params[_P_FLOOR], 1.0 - params[_P_FLOOR])
+    p = np.clip(table[h, j, i] * _Q_INV, params[_P_FLOOR], 1.0 - params[_P_FLOOR])
     lik = np.ones(n)
     for b in range(N_PSEUDO):
         lik = lik * (p[:, b] if (o >> b) & 1 else 1.0 - p[:, b])
