@@ -26,6 +26,20 @@ The kernels take few arguments (each one costs time on every call from Python):
   have the flag 0); ``states`` is (N, STATE_SIZE) for a batch. A tick that leaves the pose
   unchanged (a restored collision, a zero command) reuses the noise-free readings.
 
+Structure. Every helper of the public kernels is declared ``inline="always"``: numba inlines
+it into its caller's IR, so no call inside a tick hands over arrays (each array passed to a
+compiled call costs a reference-count increment and decrement; over the nested helpers of a
+tick that measured about a fifth of the tick). A batch steps its robots one after the other
+with the code of one robot, so a robot of a batch follows exactly its single-robot path.
+Sensing a batch's robots together with the robot index innermost (structure of arrays: all
+probes of all robots branch-free, or compacted to the probes that can still hit) and a
+branch-free test of all ring points were measured slower than these per-robot loops with
+their clearance skips (docs/simulator.md, Speed). Compiled code elsewhere that calls these
+kernels (:mod:`twolayer.arch`) has them inlined into its own numba cache, which is rebuilt
+only when its own file changes: after a change here delete ``src/twolayer/*/__pycache__/
+*.nbi`` and ``*.nbc``. For the same reason :func:`pack_model` only ever appends to the
+model layout.
+
 Random-stream layout. Each robot-tick consumes one row of ``rand``: :data:`UNIFORMS_PER_TICK`
 U[0, 1) draws followed by :data:`NORMALS_PER_TICK` standard normals (:data:`RAND_PER_TICK`
 columns), whether or not noise and faults are on. Blocks are (K, 21) for one robot and
