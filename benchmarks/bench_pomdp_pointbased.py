@@ -80,7 +80,11 @@ def _run_one(path: str, method: str, opts: dict[str, Any], cpu: int, out: Any) -
         0.9,
         np.array([0.5, 0.5]),
     )
-    warm = {"sarsop": {"max_trials": 2}, "pbvi": {"expansions": 1}, "perseus": {"n_beliefs": 5}}
+    warm = {
+        "sarsop": {"max_trials": 5, "epsilon": 1e-9},
+        "pbvi": {"expansions": 1},
+        "perseus": {"n_beliefs": 5},
+    }
     make_solver(method, **warm.get(method, {})).solve(tiny)
     t0 = time.perf_counter()
     model = read_pomdp(path)

@@ -277,3 +277,71 @@ def test_lowering_the_corners_keeps_every_point_value() -> None:
     assert np.allclose(ps.corner, lower)
     assert np.all(_saw(ps, points) <= values + 1e-9)
     assert np.allclose(_saw(ps, np.eye(5)), lower)
+
+
+def _lookahead_with_points(seed: int) -> tuple[Lookahead, np.ndarray, np.ndarray]:
+    model = _random_model(seed, n_s=8, n_z=4, sparse=True)
+    pm = prepare(model)
+    rng = np.random.default_rng(seed)
+    fib, _, _ = fib_upper_bound(pm, epsilon=1e-6)
+    look = Lookahead(pm, AlphaSet(rng.normal(size=(4, 8)), np.zeros(4, dtype=np.int64)), fib)
+    pts = rng.dirichlet(np.full(8, 0.4), size=12)
+    pts[pts < 0.05] = 0.0
+    pts /= pts.sum(axis=1, keepdims=True)
+    vals = pts @ look.points.corner - rng.uniform(0.5, 3.0, size=12)
+    for i, (p, v) in enumerate(zip(pts, vals, strict=True)):
+        look.points.set(i, *sparse_belief(p), float(v))
+    return look, pts, vals
+
+
+def _point_values(ps: PointSet) -> np.ndarray:
+    rows = np.repeat(np.arange(ps.n), np.diff(ps.indptr[: ps.n + 1]))
+    cb = np.zeros(ps.n)
+    np.add.at(cb, rows, ps.corner[ps.indices[: ps.nnz]] * ps.data[: ps.nnz])
+    return ps.delta[: ps.n] + cb
+
+
+def test_corner_round_backs_up_each_corner_in_turn_and_keeps_the_point_values() -> None:
+    look, _, vals = _lookahead_with_points(20)
+    ps = look.points
+    n_s = look.pm.n_states
+    # The round in order is the same as one corner backup after another (Gauss-Seidel).
+    want = ps.corner.copy()
+    twin, _, _ = _lookahead_with_points(20)
+    for s in range(n_s):
+        q_up = twin(np.array([s]), np.ones(1))[6]
+        new = min(twin.points.corner[s], float(q_up.max()))
+        corner = twin.points.corner.copy()
+        corner[s] = new
+        twin.points.lower_corners(corner)
+        want[s] = new
+    lowered = look.corner_round(np.arange(n_s), deadline=float("inf"))
+    assert lowered == int(np.count_nonzero(want < _lookahead_with_points(20)[0].points.corner))
+    assert lowered > 0
+    assert np.allclose(ps.corner, want)
+    assert np.allclose(_point_values(ps), vals)
+
+
+def test_sampled_successor_is_the_child_of_a_possible_observation() -> None:
+    look, _, _ = _lookahead_with_points(21)
+    rng = np.random.default_rng(22)
+    b = sparse_belief(rng.dirichlet(np.ones(8)))
+    probs = look(*b)[3].reshape(look.pm.n_actions, -1)
+    counts = np.zeros(probs.shape[1])
+    for _ in range(400):
+        o, idx, val = look.sample_child(*b, 1, rng)
+        counts[o] += 1
+        assert probs[1, o] > 0.0
+    want_idx, want_val = look.child(*b, 1, o)
+    assert np.array_equal(idx, want_idx) and np.allclose(val, want_val)
+    assert np.abs(counts / 400 - probs[1]).max() < 0.1
+
+
+def test_observation_rows_list_exactly_the_possible_observations() -> None:
+    pm = prepare(_random_model(23, sparse=True))
+    rows = sp.csr_array(
+        (pm.o_data, pm.o_indices, pm.o_indptr),
+        shape=(pm.n_actions * pm.n_states, pm.n_observations),
+    )
+    assert np.array_equal(rows.toarray(), pm.O.reshape(-1, pm.n_observations))
+    assert np.all(pm.o_data > 0.0)

@@ -53,11 +53,12 @@ def test_sarsop_upper_bound_never_falls_below_the_exact_value(
 @pytest.mark.parametrize(
     ("name", "model", "bracket"), SMALL_PROBLEMS, ids=[s[0] for s in SMALL_PROBLEMS]
 )
+@pytest.mark.parametrize("mode", ["tree", "policy", "mixed"])
 def test_sarsop_lower_sweeps_keep_both_bounds_valid(
-    name: str, model: POMDP, bracket: tuple[float, float]
+    mode: str, name: str, model: POMDP, bracket: tuple[float, float]
 ) -> None:
     for sweep in (0.0, 3.0):
-        sol = make_solver("sarsop", max_trials=20, lower_sweep=sweep).solve(model)
+        sol = make_solver("sarsop", max_trials=20, lower_sweep=sweep, sweep_mode=mode).solve(model)
         assert sol.upper is not None and sol.lower is not None
         assert sol.lower <= bracket[1] + 1e-9
         assert sol.upper >= bracket[0] - 1e-9
@@ -199,6 +200,8 @@ def test_perseus_values_never_decrease_over_stages() -> None:
         ("sarsop", {"epsilon": -1.0}, "epsilon"),
         ("sarsop", {"time_limit": 0.0}, "time_limit"),
         ("sarsop", {"lower_sweep": -1.0}, "lower_sweep"),
+        ("sarsop", {"sweep_mode": "random"}, "sweep_mode"),
+        ("sarsop", {"corner_ratio": -1.0}, "corner_ratio"),
         ("pbvi", {"horizon": 0}, "horizon"),
         ("perseus", {"n_beliefs": 0}, "n_beliefs"),
     ],

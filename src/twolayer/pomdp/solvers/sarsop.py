@@ -63,6 +63,9 @@ from twolayer.pomdp.solvers.base import Solution, SolveStats, register
 __all__ = ["SARSOP"]
 
 
+_SWEEP_MODES = {"tree": 0.0, "mixed": 0.5, "policy": 1.0}
+"""Sweep modes and the share of each sweep's backups spent on simulations of the policy."""
+
 _Bounds = tuple[
     np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float
 ]
@@ -119,7 +122,7 @@ class _Search:
         self.known: dict[tuple[bytes, bytes], int] = {self._key(*self.beliefs[0]): 0}
         self.backups = 0
         self.visited: list[tuple[np.ndarray, np.ndarray]] = []
-        self.max_visited = 20_000
+        self.max_visited = 1_000
 
     @staticmethod
     def _key(b_idx: np.ndarray, b_val: np.ndarray) -> tuple[bytes, bytes]:
@@ -147,7 +150,7 @@ class _Search:
         a = int(np.argmax(q_lo))
         if q_lo[a] > v_lo + 1e-10 * (1.0 + abs(v_lo)):
             n_z = self.pm.n_observations
-            vec = backed_vector(self.pm, a, best[a * n_z : (a + 1) * n_z], self.alphas.active)
+            vec = backed_vector(self.pm, a, best[a * n_z : (a + 1) * n_z], self.alphas.vt)
             self.alphas.add(vec, a)
             v_lo = q_lo[a]
         return float(v_lo), float(v_up)
@@ -164,7 +167,7 @@ class _Search:
         v_lo = lo[-1]
         if q_lo[a] > v_lo + 1e-10 * (1.0 + abs(v_lo)):
             n_z = self.pm.n_observations
-            vec = backed_vector(self.pm, a, best[a * n_z : (a + 1) * n_z], self.alphas.active)
+            vec = backed_vector(self.pm, a, best[a * n_z : (a + 1) * n_z], self.alphas.vt)
             self.alphas.add(vec, a)
 
     def rollout(self, depth: int, rng: np.random.Generator) -> int:
@@ -230,15 +233,16 @@ class SARSOP:
     """Deepest trial; ``None``: the depth at which ``ε γ^-t`` exceeds the initial gap."""
     prune_growth: float = 2.0
     """Prune the lower bound when it has grown by this factor since the last pruning."""
-    corner_every: int = 10
-    """Back up the upper bound at the corner beliefs every this many trials (0: never)."""
+    corner_ratio: float = 1.0
+    """Back up the upper bound at every corner belief whenever the trials have made this
+    many look-aheads per state since the last such round (0: never)."""
     max_corners: int = 1000
     """Corner backups only on models with at most this many states (on RockSample_7_8 a
     round of them cost more trials than it gained)."""
-    lower_sweep: float = 1.0
+    lower_sweep: float = 0.5
     """After each trial, this many lower-bound-only backups per node of the trial's path, at
     belief nodes drawn uniformly from the tree (0: none)."""
-    sweep_mode: str = "tree"
+    sweep_mode: str = "policy"
     seed: int = 0
     """Seed of the draw of those nodes."""
     fib_epsilon: float = 1e-4
@@ -252,6 +256,12 @@ class SARSOP:
             raise InputError(f"max_depth must be at least 1, got {self.max_depth}")
         if not self.lower_sweep >= 0.0:
             raise InputError(f"lower_sweep must be non-negative, got {self.lower_sweep}")
+        if self.sweep_mode not in _SWEEP_MODES:
+            raise InputError(
+                f"sweep_mode must be one of {', '.join(_SWEEP_MODES)}, got {self.sweep_mode!r}"
+            )
+        if not self.corner_ratio >= 0.0:
+            raise InputError(f"corner_ratio must be non-negative, got {self.corner_ratio}")
         if not self.prune_growth > 1.0:
             raise InputError(f"prune_growth must exceed 1, got {self.prune_growth}")
 
@@ -274,39 +284,45 @@ class SARSOP:
         trials, pruned_at, points_at = 0, search.alphas.k, 0
         corners = np.arange(pm.n_states if pm.n_states <= self.max_corners else 0)
         rng = np.random.default_rng(self.seed)
-        credit = 0.0
-        rate, floor = self.lower_sweep, self.lower_sweep / 8
+        # Lower-bound sweeps: ``rate`` backups per trial node, earned as credit. The rate
+        # follows where the gap closes faster per look-ahead: it doubles after a sweep whose
+        # gain in V(b0) per backup beat the trials' recent gain in V̄(b0) per look-ahead (a
+        # lower-only backup counted as half a look-ahead), and halves otherwise, within
+        # [lower_sweep / 32, lower_sweep].
+        credit, rate, trial_gain = 0.0, self.lower_sweep, 0.0
+        corner_due = self.corner_ratio * pm.n_states
         while up0 - lo0 > eps and time.perf_counter() < deadline:
             if self.max_trials is not None and trials >= self.max_trials:
                 break
             path = self._descend(search, lo0 + eps, depth_cap, deadline)
             for node in reversed(path):
                 lo, up = search.backup(node)
-            lo0, up0 = lo, up
+            trial_gain = 0.7 * trial_gain + 0.3 * max(up0 - up, 0.0) / (2 * len(path))
+            lo0, up0 = max(lo0, lo), up
             trials += 1
-            n_extra = round(self.lower_sweep * len(path))
-            if n_extra and self.sweep_mode == "policy":
-                credit += rate * len(path)
+            credit += rate * len(path)
+            if credit >= 1.0 and self.lower_sweep > 0.0:
                 before = lo0
-                while credit > 0 and time.perf_counter() < deadline:
-                    credit -= search.rollout(depth_cap, rng)
+                done = self._sweep(search, credit, depth_cap, rng, deadline)
+                credit -= done
                 lo0 = max(lo0, search.alphas.value(*search.beliefs[0]))
-                if credit <= 0:
-                    gained = lo0 > before + 1e-9 * (1.0 + abs(before))
-                    rate = min(self.lower_sweep, 2 * rate) if gained else max(rate / 2, floor)
-            elif n_extra and len(search.beliefs) > 1:
-                for node in rng.integers(0, len(search.beliefs), size=n_extra):
-                    search.backup_lower(int(node))
-                lo0 = max(lo0, search.alphas.value(*search.beliefs[0]))
+                better = (lo0 - before) / (0.5 * max(done, 1)) > trial_gain
+                rate = 2 * rate if better else rate / 2
+                rate = min(max(rate, self.lower_sweep / 32), self.lower_sweep)
             if search.alphas.k > max(self.prune_growth * pruned_at, pruned_at + 64):
                 search.prune_lower()
                 pruned_at = search.alphas.k
             if search.points.n > max(self.prune_growth * points_at, points_at + 256):
                 search.points.prune(pm.n_states)
                 points_at = search.points.n
-            if corners.size and self.corner_every and trials % self.corner_every == 0:
+            corner_due -= 2 * len(path)
+            if corners.size and self.corner_ratio > 0.0 and corner_due <= 0:
                 search.backup_corners(corners, deadline)
-        search.prune_lower()
+                corner_due = self.corner_ratio * pm.n_states
+        if time.perf_counter() < deadline:
+            # Past the time limit the last pruning is skipped: on RockSample_7_8 it costs
+            # seconds, and the bound at b0 is the same either way.
+            search.prune_lower()
         vectors, actions = search.alphas.policy_arrays()
         policy = AlphaVectorPolicy(vectors, actions)
         gap = up0 - lo0
@@ -326,6 +342,26 @@ class SARSOP:
             },
         )
         return Solution(policy=policy, stats=stats, lower=policy.value(pm.start), upper=up0)
+
+    def _sweep(
+        self,
+        search: _Search,
+        budget: float,
+        depth_cap: int,
+        rng: np.random.Generator,
+        deadline: float,
+    ) -> int:
+        """About ``budget`` lower-bound-only backups; returns how many were made."""
+        done = 0
+        share = _SWEEP_MODES[self.sweep_mode]
+        while done < share * budget and time.perf_counter() < deadline:
+            done += search.rollout(depth_cap, rng)
+        rest = int(budget - done)
+        if rest > 0 and len(search.beliefs) > 1:
+            for node in rng.integers(0, len(search.beliefs), size=rest):
+                search.backup_lower(int(node))
+            done += rest
+        return done
 
     def _descend(
         self, search: _Search, target: float, depth_cap: int, deadline: float
