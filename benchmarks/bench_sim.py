@@ -6,8 +6,11 @@ moving, see below), ``python_api_steps_per_s`` (one robot, :meth:`Simulator.step
 a Python loop, a :class:`StepResult` per tick), plus ``batch64_schedule_robot_steps_per_s``
 (64 robots on the plain schedule), ``batch64_python_api_robot_steps_per_s``,
 ``python_api_reactive_steps_per_s`` (the API driven by a wall-avoiding controller written in
-Python, so the figure includes that controller), the same rates by wall clock, the scenario
-and the bump fraction of each. Each figure is the best of ``--repeats``, timed by the
+Python, so the figure includes that controller), ``batch64_kernel_robot_steps_per_s`` (the
+batch kernel alone, :func:`twolayer.sim.kernels.run_batch` on 30 blocks of 20 ticks of 64
+robots from fresh random poses with pre-drawn random rows: the moving batch's work without
+its Python and its random draws), the same rates by wall clock, the scenario and the bump
+fraction of each. Each figure is the best of ``--repeats``, timed by the
 process's CPU time (so that other processes sharing the core do not count against it); every
 figure includes the drawing of the random blocks.
 
@@ -34,7 +37,7 @@ import time
 
 import numpy as np
 
-from twolayer.sim import load_map
+from twolayer.sim import kernels, load_map
 from twolayer.sim.simulator import BatchSimulator, Simulator
 
 PAIRS = np.array(
@@ -170,6 +173,30 @@ def main() -> None:
 
     batch_rate = best_rate("batch64", n * k, moving, args.repeats)
 
+    # The kernel alone in the moving batch's situation: blocks of 20 ticks from fresh random
+    # poses, the random rows drawn beforehand (no Python between the ticks of a block).
+    n_blocks = 30
+    kernel_blocks = []
+    for _ in range(n_blocks):
+        batch.reset(np.array([start(int(i)) for i in rng.integers(0, world.n_states, n)]))
+        o = rng.integers(0, args.ticks - chunk, n)
+        kernel_blocks.append(
+            (
+                batch._states.copy(),
+                np.ascontiguousarray(np.stack([lefts[j : j + chunk] for j in o], axis=1)),
+                np.ascontiguousarray(np.stack([rights[j : j + chunk] for j in o], axis=1)),
+                rng.random((chunk, n, kernels.UNIFORMS_PER_TICK)),
+            )
+        )
+
+    def kernel_only() -> None:
+        for states, block_lefts, block_rights, rand in kernel_blocks:
+            kernels.run_batch(
+                batch._field, batch._model, states.copy(), block_lefts, block_rights, rand
+            )
+
+    kernel_rate = best_rate("batch64_kernel", n * chunk * n_blocks, kernel_only, 3 * args.repeats)
+
     def batched_api() -> None:
         batch.reset(poses)
         for t in range(min(k, 1000)):
@@ -183,6 +210,7 @@ def main() -> None:
                 "single_compiled_steps_per_s": round(single_rate),
                 "batch64_robot_steps_per_s": round(batch_rate),
                 "batch64_bump_fraction": round(float(np.mean(moving_bumps)), 3),
+                "batch64_kernel_robot_steps_per_s": round(kernel_rate),
                 "batch64_schedule_robot_steps_per_s": round(schedule_rate),
                 "batch64_schedule_bump_fraction": round(schedule_bumps, 3),
                 "python_api_steps_per_s": round(api_rate),
