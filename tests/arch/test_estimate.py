@@ -13,6 +13,7 @@ from twolayer.arch.estimate import (
     estimate,
     joint_observations,
     load_model,
+    mdp_values,
     planning_pomdp,
     save_model,
     state_names,
@@ -90,7 +91,7 @@ def test_sensor_probabilities_are_laplace_smoothed_and_joint_is_their_product() 
 
 
 def test_planning_pomdp_has_absorbing_goal_and_the_contract_rewards() -> None:
-    model = estimate(_data(_ring_rows()), goal=3)
+    model = estimate(_data(_ring_rows()), goal=3, config=EstimateConfig(shaping=False))
     m = model.pomdp
     T = np.asarray(m.T)
     goal = 3
@@ -111,10 +112,30 @@ def test_planning_pomdp_has_absorbing_goal_and_the_contract_rewards() -> None:
 
 def test_reward_and_discount_are_configuration() -> None:
     T = np.full((3, 4, 4), 0.25)
-    cfg = EstimateConfig(goal_reward=4.0, step_cost=0.5, discount=0.9)
+    cfg = EstimateConfig(goal_reward=4.0, step_cost=0.5, discount=0.9, shaping=False)
     m = planning_pomdp(T, np.full((4, 4), 0.5), 1, cfg)
     assert m.discount == 0.9
     assert m.R[0, 0] == pytest.approx(-0.5 + 4.0 * 0.25)
+
+
+def test_shaping_adds_the_mdp_potential_and_keeps_the_optimal_policy() -> None:
+    rng = np.random.default_rng(4)
+    T = rng.dirichlet(np.full(6, 0.3), size=(3, 6))
+    sensor_p = rng.uniform(0.1, 0.9, size=(4, 6))
+    plain = planning_pomdp(T, sensor_p, 2, EstimateConfig(shaping=False))
+    shaped = planning_pomdp(T, sensor_p, 2, EstimateConfig(shaping=True))
+    Tg = np.asarray(plain.T)
+    phi = mdp_values(Tg, plain.R, 0.95)
+    # phi is the fixed point of the Bellman optimality operator
+    np.testing.assert_allclose(phi, (plain.R + 0.95 * Tg @ phi).max(axis=0), atol=1e-8)
+    assert phi[2] == pytest.approx(0.0)
+    np.testing.assert_allclose(shaped.R, plain.R + 0.95 * Tg @ phi - phi[None, :], atol=1e-12)
+    # the shaped MDP's optimal values are 0 (v* − phi) and its greedy actions are the same
+    q_plain = plain.R + 0.95 * Tg @ phi
+    v_shaped = mdp_values(np.asarray(shaped.T), shaped.R, 0.95)
+    np.testing.assert_allclose(v_shaped, 0.0, atol=1e-7)
+    q_shaped = shaped.R + 0.95 * np.asarray(shaped.T) @ v_shaped
+    np.testing.assert_array_equal(q_plain.argmax(axis=0), q_shaped.argmax(axis=0))
 
 
 def test_model_files_round_trip(tmp_path: Path) -> None:

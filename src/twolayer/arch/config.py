@@ -124,7 +124,7 @@ class HandCodedConfig:
 
     speed: int = 8
     turn_speed: int = 4
-    bump_threshold: float = 900.0
+    bump_threshold: float = 500.0
     bump_turn_speed: int = 4
     bump_sensors: tuple[int, ...] = (1, 2, 3, 4)
     centring: float = 0.5

@@ -20,6 +20,18 @@ event costs ``step_cost`` (1) and entering the goal gains ``goal_reward`` (10), 
 ``R[a, s] = −1 + 10·T[a, s, goal]`` for ``s ≠ goal``; the discount is 0.95 per event; the start
 belief is uniform over the non-goal states.
 
+Reward shaping (``shaping``, on by default): the rewards get the potential-based term
+``F(s, a) = γ·Σ_s' T[a, s, s']·Φ(s') − Φ(s)`` with ``Φ`` the optimal value of the fully
+observable event model (the MDP with the same T, R and γ; ``Φ(goal) = 0``). A state potential
+telescopes along every trajectory (``Σ_t γ^t F_t = −Φ(s_0) + γ^N Φ(s_N)``), so it changes the
+value of every policy by ``−Φ·b₀`` alone and leaves the optimal POMDP policy as it is (Ng,
+Harada & Russell 1999; for beliefs, whose expected potential is linear, the same argument
+holds), but it puts the goal's pull into every step's reward: a value function of a few
+epochs of exact value iteration then already leads towards the goal instead of only looking
+a few events ahead. **Assumption**: measured, the unshaped model needs more epochs than
+incremental pruning can finish in a minute to give a policy that reaches the goal
+(docs/pipeline.md).
+
 Files: ``model.POMDP`` (Cassandra's format, readable by any POMDP tool) and ``dwell.npz``
 (``T`` (A, S, S) the event transitions without the absorbing goal, for the tracker,
 ``dwell`` (A, S), ``sensor_p`` (4, S), ``counts`` (A, S, S) raw transition counts,
@@ -48,6 +60,7 @@ __all__ = [
     "estimate",
     "joint_observations",
     "load_model",
+    "mdp_values",
     "planning_pomdp",
     "save_model",
     "state_names",
@@ -75,6 +88,8 @@ class EstimateConfig:
         step_cost: cost of every event outside the goal.
         discount: discount per event, in (0, 1).
         goal: the goal state; None = the map's.
+        shaping: whether the planning rewards carry the MDP-value potential (module
+            docstring).
     """
 
     transition_prior: float = 0.5
@@ -84,6 +99,7 @@ class EstimateConfig:
     step_cost: float = 1.0
     discount: float = 0.95
     goal: int | None = None
+    shaping: bool = True
 
     def __post_init__(self) -> None:
         for name in ("transition_prior", "dwell_prior", "sensor_prior"):
@@ -147,6 +163,20 @@ def joint_observations(sensor_p: NDArray[np.float64]) -> NDArray[np.float64]:
     return out
 
 
+def mdp_values(
+    T: NDArray[np.float64], R: NDArray[np.float64], discount: float, tol: float = 1e-10
+) -> NDArray[np.float64]:
+    """(S,) the optimal values of the MDP (T (A, S, S), R (A, S), discount), by value
+    iteration until the largest change is below ``tol``."""
+    v = np.zeros(T.shape[1])
+    for _ in range(100_000):
+        new = (R + discount * (T @ v)).max(axis=0)
+        if np.max(np.abs(new - v)) < tol:
+            return new
+        v = new
+    return v
+
+
 def planning_pomdp(
     T: NDArray[np.float64],
     sensor_p: NDArray[np.float64],
@@ -161,6 +191,9 @@ def planning_pomdp(
     O = np.broadcast_to(joint_observations(sensor_p), (n_a, n_s, 1 << N_SENSORS)).copy()
     R = -config.step_cost + config.goal_reward * T[:, :, goal]
     R[:, goal] = 0.0
+    if config.shaping:
+        phi = mdp_values(T, R, config.discount)
+        R = R + config.discount * (T @ phi) - phi[None, :]
     start = np.full(n_s, 1.0 / (n_s - 1))
     start[goal] = 0.0
     return POMDP.from_arrays(

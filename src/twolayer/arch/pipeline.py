@@ -34,12 +34,14 @@ only: the model, the policy and the Q-tables are those of the intact robot, as i
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from twolayer.arch.behaviours import hand_prior_tables
 from twolayer.arch.collect import CollectConfig, atomic_output, collect, save_runs
 from twolayer.arch.config import CoderConfig, ControllerConfig
 from twolayer.arch.estimate import EstimateConfig, EstimatedModel, estimate, load_model, save_model
@@ -98,17 +100,25 @@ class TrainConfig:
         max_ticks: ticks of one attempt before it gives up.
         max_restarts: restarts of a failed attempt within a pass (0: move on to the next
             start; the next pass tries again).
+        imitate: whether the tables start from the hand-coded behaviours
+            (:func:`twolayer.arch.behaviours.hand_prior_tables`) rather than from the
+            learner's constant priors (``QTables.initial``).
+        imitation_bonus: the head start of the imitated action (≥ 0).
     """
 
     passes: int = 10
     max_ticks: int = 5000
     max_restarts: int = 0
+    imitate: bool = True
+    imitation_bonus: float = 0.3
 
     def __post_init__(self) -> None:
         if self.passes < 0:
             raise InputError(f"passes must be >= 0, got {self.passes}")
         if self.max_ticks < 1:
             raise InputError(f"max_ticks must be >= 1, got {self.max_ticks}")
+        if not (math.isfinite(self.imitation_bonus) and self.imitation_bonus >= 0.0):
+            raise InputError(f"imitation_bonus must be >= 0, got {self.imitation_bonus}")
 
 
 @dataclass(frozen=True)
@@ -373,9 +383,12 @@ def train_stage(
     out = Path(out)
     world = world if world is not None else _world(config)
     model, policy, ctl = load_inputs(out, config)
-    tables = QTables.initial(ctl.q)
-    controller = Controller(model.event_model(), policy, "rl", tables, ctl)
     tc = config.train
+    if tc.imitate:
+        tables = hand_prior_tables(ctl.hand, ctl.q, tc.imitation_bonus)
+    else:
+        tables = QTables.initial(ctl.q)
+    controller = Controller(model.event_model(), policy, "rl", tables, ctl)
     for p in tqdm(range(tc.passes), desc="train", unit="pass", disable=not progress):
         seed = np.random.SeedSequence(config.seed, spawn_key=(STAGE_TRAIN, p))
         run_starts(

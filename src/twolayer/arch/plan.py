@@ -43,20 +43,21 @@ __all__ = [
 
 _EPOCHS_QUICK: tuple[tuple[str, Any], ...] = (("max_iterations", 1),)
 
-DEFAULT_EPSILON: dict[str, float] = {"incprune": 3.0, "witness": 3.0, "enum": 3.0}
+DEFAULT_EPSILON: dict[str, float] = {"incprune": 0.5, "witness": 0.5, "enum": 0.5}
 """ε per exact solver when none is given (measured on the estimated 64-state default model,
 see docs/pipeline.md); other solvers keep their own default."""
 
 DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
-    "incprune": {"max_iterations": 30},
-    "witness": {"max_iterations": 30},
-    "enum": {"max_iterations": 30},
+    "incprune": {"max_iterations": 2},
+    "witness": {"max_iterations": 2},
+    "enum": {"max_iterations": 2},
 }
 """Solver options used unless given: the exact solvers stop after a fixed number of epochs,
-so the policy does not depend on the machine's speed. On the default model at ε = 3, 30
-epochs take about 8 s (at ε = 0.5, 2 epochs take 7 s and 3 take 62 s, and a 2-epoch policy
-reaches the goal from only about 20 of the 64 starts: docs/pipeline.md). The time limit is
-only a safety net."""
+so the policy does not depend on the machine's speed. On the default (shaped) model at
+ε = 0.5, 2 epochs take about 0.5 s and 3 about 7 s; both policies reach the goal from all 64
+starts, while 5 epochs (56 s) reach it from about half (the ε-pruning errors add up), and
+without shaping no setting that finishes within a minute reaches more than about 20
+(docs/pipeline.md). The time limit is only a safety net."""
 
 
 @dataclass(frozen=True)
