@@ -4,7 +4,8 @@ Prints one JSON line per (problem, method) with ``problem``, ``method``, ``secon
 time, after a JIT warm-up), ``lower``, ``upper``, ``gap``, ``vectors``, ``iterations``,
 ``belief_points``, ``converged``, ``read_seconds`` and ``peak_rss_mb`` (the peak resident
 memory of the process that read and solved that one problem). Every run is a fresh process
-pinned to one core, with one BLAS thread.
+pinned to one core, with one BLAS thread. With ``--cpu-time`` the time limit and ``seconds``
+count the process's CPU time (for a machine shared with other jobs).
 
     python benchmarks/bench_pomdp_pointbased.py --problems tiger.95 4x3.95 --methods sarsop \\
         --time-limit 60 [--option sweep_mode=policy ...]
@@ -62,9 +63,15 @@ def _options(
     return opts
 
 
-def _run_one(path: str, method: str, opts: dict[str, Any], cpu: int, out: Any) -> None:
+def _run_one(
+    path: str, method: str, opts: dict[str, Any], cpu: int, cpu_time: bool, out: Any
+) -> None:
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {cpu})
+    if cpu_time:
+        # On a shared machine: every clock of this process (the solver's deadline included)
+        # counts its own CPU time, so the time limit buys the same work whatever the load.
+        time.perf_counter = time.process_time
     import numpy as np
 
     from twolayer.pomdp.io import read_pomdp
@@ -120,6 +127,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--data", type=Path, default=DATA)
     parser.add_argument("--cpu", type=int, default=0, help="the one core to run on")
     parser.add_argument(
+        "--cpu-time",
+        action="store_true",
+        help="time limits and seconds count the process's CPU time, not wall time",
+    )
+    parser.add_argument(
         "--option",
         action="append",
         default=[],
@@ -134,7 +146,9 @@ def main(argv: list[str] | None = None) -> int:
         for method in args.methods:
             queue = ctx.Queue()
             opts = _options(method, args.time_limit, args.epsilon, args.option)
-            proc = ctx.Process(target=_run_one, args=(str(path), method, opts, args.cpu, queue))
+            proc = ctx.Process(
+                target=_run_one, args=(str(path), method, opts, args.cpu, args.cpu_time, queue)
+            )
             proc.start()
             proc.join()
             record: dict[str, Any] = {"problem": problem, "method": method, **opts}

@@ -923,38 +923,57 @@ def _lookahead_kernel(
     for e in range(b_idx.shape[0]):
         for a in range(n_a):
             rewards[a] += rew[a, b_idx[e]] * b_val[e]
-    # Lower bound: max_k alpha_k . child, summed over each child's own support only (a
-    # child of action a has mass at a's successors alone, so a dense product over all n_u
-    # rows would mostly multiply zeros).
+    # Lower bound: max_k alpha_k . child. A child of action a has mass at a's successors
+    # alone, so when the children are sparse each is summed over its own support; when they
+    # are dense (hallway-like beliefs) one BLAS product over the gathered rows is faster.
     n_f = fib_t.shape[1]
     fib = np.zeros((n_c, n_f))
     up_c = np.zeros(n_c)
     lo = np.zeros(m)
     up = np.zeros(m)
     best = np.zeros(m, dtype=np.int64)
-    scores = np.empty(n_vec)
+    n_nonzero = 0
     for c in range(n_c):
-        scores[:] = 0.0
         for u in range(n_u):
             x = wt[c, u]
             if x != 0.0:
+                n_nonzero += 1
                 s = states[u]
-                row = vt[s]
-                for k in range(n_vec):
-                    scores[k] += x * row[k]
                 for k in range(n_f):
                     fib[c, k] += x * fib_t[s, k]
                 up_c[c] += x * corner[s]
-        if n_vec == 0:
-            continue
-        kb = 0
-        vb = scores[0]
-        for k in range(1, n_vec):
-            if scores[k] > vb:
-                vb = scores[k]
-                kb = k
-        best[used[c]] = kb
-        lo[used[c]] = vb
+    if n_vec > 0 and 3 * n_nonzero > n_c * n_u:
+        gathered = np.empty((n_u, n_vec))
+        for u in range(n_u):
+            gathered[u] = vt[states[u], :n_vec]
+        table = np.dot(wt, gathered)
+        for c in range(n_c):
+            kb = 0
+            vb = table[c, 0]
+            for k in range(1, n_vec):
+                if table[c, k] > vb:
+                    vb = table[c, k]
+                    kb = k
+            best[used[c]] = kb
+            lo[used[c]] = vb
+    elif n_vec > 0:
+        scores = np.empty(n_vec)
+        for c in range(n_c):
+            scores[:] = 0.0
+            for u in range(n_u):
+                x = wt[c, u]
+                if x != 0.0:
+                    row = vt[states[u]]
+                    for k in range(n_vec):
+                        scores[k] += x * row[k]
+            kb = 0
+            vb = scores[0]
+            for k in range(1, n_vec):
+                if scores[k] > vb:
+                    vb = scores[k]
+                    kb = k
+            best[used[c]] = kb
+            lo[used[c]] = vb
     # Upper bound: the sawtooth over the points, capped by the informed bound.
     # The sawtooth is c.τ + min(0, min_i ratio_i · delta_i), then capped by FIB: start the
     # running minimum ("dip") at the cap, and for each point follow only the columns where

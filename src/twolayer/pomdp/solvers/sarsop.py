@@ -24,12 +24,19 @@ its own target::
 
 (the "selective deep sampling" of SARSOP §4.2, without its learned value predictor). The
 path is then backed up from the leaf to the root, both bounds. The lower bound is pruned to
-the vectors that are maximal at some sampled belief whenever it has doubled. After each trial
-the lower bound alone is also backed up at tree nodes drawn uniformly, as many as the trial
-had nodes (a Perseus-like sweep over the sampled beliefs, Spaan & Vlassis 2005, "Perseus:
-randomized point-based value iteration for POMDPs", JAIR 24), since the upper-bound-guided
-trials leave the vectors at beliefs off the latest path to age. The solver stops
-when ``V̄(b0) − V(b0) ≤ ε`` or at ``time_limit``; both bounds are valid at every moment.
+the vectors that are maximal at some sampled belief whenever it has doubled.
+
+The upper-bound-guided trials leave the lower bound's vectors at beliefs off the latest path
+to age, so after each trial the lower bound alone is also backed up by a *sweep*: by default
+along simulations of the lower bound's own policy from ``b0`` (act by the maximal vector,
+draw the observation from ``P(o|b,a)``, then back up the visited beliefs from the last to the
+first: the beliefs that policy really reaches, as in the forward simulations of RTDP-Bel,
+Geffner & Bonet 1998, "Solving large POMDPs using real time dynamic programming"), or at tree
+nodes drawn uniformly (a Perseus-like sweep, Spaan & Vlassis 2005, "Perseus: randomized
+point-based value iteration for POMDPs", JAIR 24). Its size follows the bound that closes the
+gap faster per look-ahead. Every ``corner_ratio · S`` look-aheads the upper bound is also
+backed up at every corner ``e_s``, in place. The solver stops when ``V̄(b0) − V(b0) ≤ ε`` or
+at ``time_limit``; both bounds are valid at every moment.
 """
 
 from __future__ import annotations
@@ -237,14 +244,16 @@ class SARSOP:
     """Back up the upper bound at every corner belief whenever the trials have made this
     many look-aheads per state since the last such round (0: never)."""
     max_corners: int = 1000
-    """Corner backups only on models with at most this many states (on RockSample_7_8 a
-    round of them cost more trials than it gained)."""
+    """Corner backups only on models with at most this many states."""
     lower_sweep: float = 0.5
-    """After each trial, this many lower-bound-only backups per node of the trial's path, at
-    belief nodes drawn uniformly from the tree (0: none)."""
+    """Lower-bound-only backups per node of a trial's path, at most (the sweep's rate halves,
+    down to a 32nd of this, after a sweep that closed the gap more slowly per look-ahead than
+    the trials did, and doubles back otherwise; 0: no sweeps)."""
     sweep_mode: str = "policy"
+    """Where a sweep backs up: ``"policy"`` along simulations of the lower bound's policy
+    from ``b0``, ``"tree"`` at tree nodes drawn uniformly, ``"mixed"`` half each."""
     seed: int = 0
-    """Seed of the draw of those nodes."""
+    """Seed of the sweeps' draws (observations of the simulations, tree nodes)."""
     fib_epsilon: float = 1e-4
     """Residual at which the fast informed bound that seeds the upper bound stops."""
 
