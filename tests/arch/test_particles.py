@@ -116,7 +116,8 @@ def _run_both(pm, world, ticks: int, commands, observations):
         assert int(ref_meta[0]) == n, t
         assert np.array_equal(pf[:n], ref_pf[:n]), t
         assert np.array_equal(meta, ref_meta), t
-        assert np.array_equal(belief, ref_b), t
+        if o >= 0:
+            assert np.array_equal(belief, ref_b), t
         counts.append(n)
     return counts
 
@@ -125,6 +126,7 @@ def test_the_compiled_step_equals_the_numpy_reference(pm, world) -> None:
     rng = np.random.default_rng(5)
     commands = [(8, 8) if t % 9 else (4, -4) for t in range(60)]
     observations = [int(rng.integers(16)) if t % 5 == 0 else 2 for t in range(60)]
+    observations[7] = observations[8] = -1  # motion only
     counts = _run_both(pm, world, 60, commands, observations)
     # the test covers resamplings that change the count
     assert len(set(counts)) > 2

@@ -64,20 +64,14 @@ def hand(world, folder: Path) -> TrialMetrics:
     return _trial(world, folder, "hand", None)
 
 
-_OPEN = "an open target of the two-layer issue; measured {} (docs/pipeline.md)"
-
-
-@pytest.mark.xfail(strict=True, reason=_OPEN.format("10 of 64 starts in one attempt"))
 def test_hand_coded_system_reaches_the_goal_from_62_starts(hand: TrialMetrics) -> None:
     assert hand.successes >= 62, hand
 
 
-@pytest.mark.xfail(strict=True, reason=_OPEN.format("localisation accuracy 0.09"))
 def test_tracker_localises_on_fault_free_runs(hand: TrialMetrics) -> None:
     assert hand.localisation_accuracy >= 0.8, hand
 
 
-@pytest.mark.xfail(strict=True, reason=_OPEN.format("6 of 64 starts"))
 def test_trained_rl_system_reaches_the_goal_from_62_starts(world, folder: Path) -> None:
     tables = train_stage(folder, CONFIG, world=world)
     rl = _trial(world, folder, "rl", tables)

@@ -282,7 +282,8 @@ def _tick_loop(
         over = cs[_C_OVER]
         age += 1
         if pf_on:
-            # the particles move in batches of ticks with one command (see particles.py)
+            # the particles move in batches of ticks with one command (see particles.py): a
+            # new command first updates them by the pending ticks of the old one
             pend = cs[_C_PEND]
             key = 2 * cs[_C_TICKS] + 2
             if pend > 0 and (left != cs[_C_PL] or right != cs[_C_PR]):

@@ -24,7 +24,8 @@ and at least every ``update_ticks`` ticks; m = 1 is one tick):
    to a turn of m·h, a move of ``(R + L)/4 · sin(m·h₀)/sin(h₀)`` (h₀ the noise-free
    half-turn; m when h₀ = 0) along the heading reached, and a second turn of m·h — exact for
    the noise-free motion, and for m = 1 the simulator's own tick; a particle whose new
-   centre puts the simulator's collision ring on an obstacle keeps its position and takes
+   centre is nearer to an obstacle than the collision ring's radius (by the simulator's
+   clearance field, a lower bound on the distance: one lookup) keeps its position and takes
    the new heading (a bump);
 2. correction: each weight is multiplied by ``Π_i p_i^bit_i (1 − p_i)^(1 − bit_i)``, where
    ``p_i`` is the probability that pseudo-sensor i reads 1 at the particle's pose under the
@@ -118,7 +119,7 @@ _RESAMPLE_INDEX = (1 << 20) - 1  # the index of the resampling draw
 _INJECT_BASE = 1 << 19  # indices of the injected particles' draws
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def uniform(seed: np.uint64, tick: int, index: int, draw: int) -> float:
     """A U[0, 1) draw: splitmix64 (Steele, Lea & Flood 2014) of ``seed`` plus the counter
     ``(tick << 22) | (index << 2) | draw`` times the golden-ratio increment."""
@@ -130,6 +131,48 @@ def uniform(seed: np.uint64, tick: int, index: int, draw: int) -> float:
     z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
     z = z ^ (z >> np.uint64(31))
     return float(z >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+_U21 = 1.0 / (1 << 21)
+_MASK21 = (1 << 21) - 1
+
+
+@njit(cache=True, inline="always")
+def uniform3(seed: np.uint64, tick: int, index: int) -> tuple[float, float, float]:
+    """Three U[0, 1) draws on a 2⁻²¹ grid from the bits 43..63, 22..42 and 1..21 of one
+    :func:`uniform` hash (draw 3 of the counter)."""
+    c = (np.uint64(tick) << np.uint64(_STRIDE_BITS)) | (
+        (np.uint64(index) << np.uint64(2)) | np.uint64(3)
+    )
+    z = seed + (c + np.uint64(1)) * np.uint64(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    z = z ^ (z >> np.uint64(31))
+    m = np.uint64(_MASK21)
+    return (
+        float(z >> np.uint64(43)) * _U21,
+        float((z >> np.uint64(22)) & m) * _U21,
+        float((z >> np.uint64(1)) & m) * _U21,
+    )
+
+
+def _uniform3_np(
+    seed: np.uint64, tick: int, index: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`uniform3` for an array of indices."""
+    with np.errstate(over="ignore"):
+        idx = np.asarray(index, dtype=np.uint64)
+        c = (np.uint64(tick) << np.uint64(_STRIDE_BITS)) | ((idx << np.uint64(2)) | np.uint64(3))
+        z = np.uint64(seed) + (c + np.uint64(1)) * np.uint64(0x9E3779B97F4A7C15)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        z = z ^ (z >> np.uint64(31))
+    m = np.uint64(_MASK21)
+    return (
+        (z >> np.uint64(43)).astype(np.float64) * _U21,
+        ((z >> np.uint64(22)) & m).astype(np.float64) * _U21,
+        ((z >> np.uint64(1)) & m).astype(np.float64) * _U21,
+    )
 
 
 def _uniform_np(seed: np.uint64, tick: int, index: np.ndarray, draw: int) -> np.ndarray:
@@ -157,9 +200,11 @@ _SIN = np.sin(_TRIG_ANGLES)
 """Cosine and sine at 4096 headings: a particle moves along the nearest (within 0.8 mrad)."""
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _trig_index(theta: float) -> int:
-    return math.floor((theta + math.pi) * (_TRIG_N / (2.0 * math.pi)) + 0.5) % _TRIG_N
+    """The nearest of the 4096 headings (theta in about (−π − 0.1, π + 0.1); the index is
+    truncated, so a value just below −π maps to −π)."""
+    return int((theta + math.pi) * (_TRIG_N / (2.0 * math.pi)) + 0.5) & (_TRIG_N - 1)
 
 
 @dataclass(frozen=True, eq=False)
@@ -372,7 +417,7 @@ def pack_params(pm: ParticleMap, config: TrackerConfig) -> np.ndarray:
 # ---- initialisation -------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _draw_state(cdf: np.ndarray, u: float) -> int:
     """The first state whose cumulative mass exceeds u·total."""
     target = u * cdf[cdf.shape[0] - 1]
@@ -436,13 +481,13 @@ def init_particles(
 # ---- one tick -------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _bin_index(v: float, inv: float, n: int) -> int:
     k = int(v * inv) if v > 0.0 else 0
     return min(k, n - 1)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _heading_bin(theta: float, n_h: int) -> int:
     k = int((theta + math.pi) * (n_h / (2.0 * math.pi)))
     if k < 0:
@@ -450,7 +495,7 @@ def _heading_bin(theta: float, n_h: int) -> int:
     return min(k, n_h - 1)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _likelihood(
     table: np.ndarray, params: np.ndarray, x: float, y: float, theta: float, o: int
 ) -> float:
@@ -467,7 +512,7 @@ def _likelihood(
     return lik
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _pose_bin(x: float, y: float, theta: float, nbx: int, nby: int) -> int:
     i = _bin_index(x, 1.0 / BIN_MM, nbx)
     j = _bin_index(y, 1.0 / BIN_MM, nby)
@@ -511,7 +556,8 @@ def pf_step_nb(
         left, right: the commanded wheel speeds of the ticks.
         ticks: how many ticks (≥ 1) ran with that command since the last update: the
             particles move by their composition (module docstring).
-        o: the observation after the last of them (0..15).
+        o: the observation after the last of them (0..15), or −1 to move the particles only
+            (weights, belief and counts stay as they are).
         table, params, field, model, free_xy: :class:`ParticleMap` arrays and
             :func:`pack_params`.
         scratch: (n_max, 4) work space.
@@ -527,11 +573,10 @@ def pf_step_nb(
     move_noise = params[_P_MOVE]
     jitter = params[_P_JITTER] / math.sqrt(fm)
     finv = params[_P_FIELD_INV_RES]
+    ring = params[_P_RING]
     total = 0.0
     for i in range(n):
-        u0 = uniform(seed, tick, i, 0)
-        u1 = uniform(seed, tick, i, 1)
-        u2 = uniform(seed, tick, i, 2)
+        u0, u1, u2 = uniform3(seed, tick, i)
         half = fm * (half0 * (1.0 + turn_noise * (2.0 * u0 - 1.0)) + jitter * (2.0 * u2 - 1.0))
         theta = pf[i, 2] + half
         d = move0 * (1.0 + move_noise * (2.0 * u1 - 1.0)) * chord
@@ -539,14 +584,17 @@ def pf_step_nb(
             k = _trig_index(theta)
             x = pf[i, 0] + d * _COS[k]
             y = pf[i, 1] + d * _SIN[k]
-            if kernels.ring_clear(field, model, x, y):
+            if kernels.field_at(field, finv, x, y) >= ring:
                 pf[i, 0] = x
                 pf[i, 1] = y
         theta = kernels.wrap_angle(theta + half)
         pf[i, 2] = theta
-        w = pf[i, 3] * _likelihood(table, params, pf[i, 0], pf[i, 1], theta, o)
-        pf[i, 3] = w
-        total += w
+        if o >= 0:
+            w = pf[i, 3] * _likelihood(table, params, pf[i, 0], pf[i, 1], theta, o)
+            pf[i, 3] = w
+            total += w
+    if o < 0:  # motion only
+        return
     # the running means of the observation's likelihood (weights summed to 1 before)
     slow = meta[_M_SLOW]
     fast = meta[_M_FAST]
@@ -638,16 +686,15 @@ def pf_step_reference(
     params: np.ndarray,
     n_states: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """NumPy reference of :func:`pf_step_nb`: returns (particles, meta, belief), new arrays."""
+    """NumPy reference of :func:`pf_step_nb`: returns (particles, meta, belief), new arrays
+    (the belief is empty when ``o`` < 0: the kernel leaves it as it was)."""
     pf = np.array(pf, dtype=np.float64)
     meta = np.array(meta, dtype=np.float64)
     seed64 = np.uint64(seed)
     n = int(meta[_M_N])
     live = pf[:n]
     idx = np.arange(n)
-    u0 = _uniform_np(seed64, tick, idx, 0)
-    u1 = _uniform_np(seed64, tick, idx, 1)
-    u2 = _uniform_np(seed64, tick, idx, 2)
+    u0, u1, u2 = _uniform3_np(seed64, tick, idx)
     half0 = (right - left) / 200.0
     fm = float(ticks)
     chord = fm if half0 == 0.0 else math.sin(fm * half0) / math.sin(half0)
@@ -655,7 +702,7 @@ def pf_step_reference(
     half = fm * (half0 * (1.0 + params[_P_TURN] * (2.0 * u0 - 1.0)) + jitter * (2.0 * u2 - 1.0))
     theta = live[:, 2] + half
     d = (right + left) / 4.0 * (1.0 + params[_P_MOVE] * (2.0 * u1 - 1.0)) * chord
-    k = np.floor((theta + math.pi) * (_TRIG_N / (2.0 * math.pi)) + 0.5).astype(np.int64) % _TRIG_N
+    k = ((theta + math.pi) * (_TRIG_N / (2.0 * math.pi)) + 0.5).astype(np.int64) & (_TRIG_N - 1)
     cos = _COS[k]
     sin = _SIN[k]
     x = live[:, 0] + d * cos
@@ -663,7 +710,7 @@ def pf_step_reference(
     finv = params[_P_FIELD_INV_RES]
     ok = np.array(
         [
-            dd != 0.0 and kernels.ring_clear(pm.field, pm.model, xx, yy)
+            dd != 0.0 and kernels.field_at(pm.field, finv, xx, yy) >= params[_P_RING]
             for dd, xx, yy in zip(d, x, y, strict=True)
         ],
         dtype=bool,
@@ -671,6 +718,9 @@ def pf_step_reference(
     live[:, 0] = np.where(ok, x, live[:, 0])
     live[:, 1] = np.where(ok, y, live[:, 1])
     live[:, 2] = np.array([kernels.wrap_angle(v) for v in theta + half])
+    if o < 0:
+        pf[:n] = live
+        return pf, meta, np.empty(0)
     table = pm.table
     n_h, n_y, n_x, _ = table.shape
     inv = params[_P_INV_RES]

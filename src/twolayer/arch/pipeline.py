@@ -110,7 +110,7 @@ class TrainConfig:
     max_ticks: int = 5000
     max_restarts: int = 0
     imitate: bool = True
-    imitation_bonus: float = 0.3
+    imitation_bonus: float = 0.5
 
     def __post_init__(self) -> None:
         if self.passes < 0:
