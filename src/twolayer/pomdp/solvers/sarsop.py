@@ -130,6 +130,8 @@ class _Search:
         self.backups = 0
         self.visited: list[tuple[np.ndarray, np.ndarray]] = []
         self.max_visited = 1_000
+        self.prune_speed = 0.0
+        """Seconds per (belief entry × vector) of the last pruning of the lower bound."""
 
     @staticmethod
     def _key(b_idx: np.ndarray, b_val: np.ndarray) -> tuple[bytes, bytes]:
@@ -177,7 +179,7 @@ class _Search:
             vec = backed_vector(self.pm, a, best[a * n_z : (a + 1) * n_z], self.alphas.vt)
             self.alphas.add(vec, a)
 
-    def rollout(self, depth: int, rng: np.random.Generator) -> int:
+    def rollout(self, depth: int, rng: np.random.Generator, deadline: float) -> int:
         """Simulate the lower bound's own policy from ``b0`` and back it up on the way back.
 
         At each step the action of the maximal vector is taken and the observation drawn from
@@ -188,6 +190,8 @@ class _Search:
         b_idx, b_val = self.beliefs[0]
         path = [(b_idx, b_val)]
         for _ in range(depth):
+            if time.perf_counter() > deadline:
+                break
             k = int(np.argmax(b_val @ al.vt[b_idx, : al.k]))
             _, n_idx, n_val = self.look.sample_child(b_idx, b_val, int(al.actions[k]), rng)
             if np.array_equal(n_idx, b_idx) and np.allclose(n_val, b_val, rtol=0, atol=1e-12):
@@ -199,14 +203,23 @@ class _Search:
         self.visited.extend(path)
         return len(path)
 
-    def prune_lower(self) -> None:
-        """Keep the vectors maximal at some tree node or recently simulated belief."""
+    def prune_lower(self, deadline: float = math.inf) -> None:
+        """Keep the vectors maximal at some tree node or recently simulated belief.
+
+        The cost grows as (belief entries × vectors); a pruning that the last one's speed
+        says would end past ``deadline`` is skipped (fewer vectors never change a bound).
+        """
         mat = self.beliefs.matrix()
         if self.visited:
             recent = belief_matrix(self.visited[-self.max_visited :], self.pm.n_states)
             mat = sp.csr_array(sp.vstack([mat, recent], format="csr"))
             del self.visited[: -self.max_visited]
+        work = float(mat.nnz) * self.alphas.k
+        start = time.perf_counter()
+        if start + work * self.prune_speed > deadline:
+            return
         self.alphas.prune(mat)
+        self.prune_speed = (time.perf_counter() - start) / max(work, 1.0)
 
     def backup_corners(self, states: np.ndarray, deadline: float) -> int:
         """Upper backups at the corner beliefs ``e_s``; returns how many corners dropped."""
@@ -319,7 +332,7 @@ class SARSOP:
                 rate = 2 * rate if better else rate / 2
                 rate = min(max(rate, self.lower_sweep / 32), self.lower_sweep)
             if search.alphas.k > max(self.prune_growth * pruned_at, pruned_at + 64):
-                search.prune_lower()
+                search.prune_lower(deadline)
                 pruned_at = search.alphas.k
             if search.points.n > max(self.prune_growth * points_at, points_at + 256):
                 search.points.prune(pm.n_states)
@@ -331,7 +344,7 @@ class SARSOP:
         if time.perf_counter() < deadline:
             # Past the time limit the last pruning is skipped: on RockSample_7_8 it costs
             # seconds, and the bound at b0 is the same either way.
-            search.prune_lower()
+            search.prune_lower(deadline)
         vectors, actions = search.alphas.policy_arrays()
         policy = AlphaVectorPolicy(vectors, actions)
         gap = up0 - lo0
@@ -364,7 +377,7 @@ class SARSOP:
         done = 0
         share = _SWEEP_MODES[self.sweep_mode]
         while done < share * budget and time.perf_counter() < deadline:
-            done += search.rollout(depth_cap, rng)
+            done += search.rollout(depth_cap, rng, deadline)
         rest = int(budget - done)
         if rest > 0 and len(search.beliefs) > 1:
             for node in rng.integers(0, len(search.beliefs), size=rest):
