@@ -8,6 +8,9 @@ default map, after a warm-up that compiles the kernels, by CPU time (the machine
 estimated as the pipeline does (``--trials`` hand-coded runs per state and behaviour, default
 10, one worker) and the policy is the QMDP vectors of its planning POMDP, padded to
 ``--vectors`` alpha vectors (the cost of the policy step grows with their number).
+``solve_seconds`` (with ``solve_error_bound`` and ``solve_vectors``): the pipeline's default
+planning solve of that model's planning POMDP (``benchmarks/bench_arch_solve.py`` compares
+solvers).
 
 Each figure is one function (``figure_*``); add a figure by adding a function and its key to
 ``FIGURES``.
@@ -29,6 +32,7 @@ from twolayer.arch.collect import CollectConfig, collect
 from twolayer.arch.config import ControllerConfig
 from twolayer.arch.estimate import EstimateConfig, estimate, planning_pomdp
 from twolayer.arch.loop import run_episode
+from twolayer.arch.plan import PlanConfig, plan
 from twolayer.arch.tracker import EventModel
 from twolayer.pomdp.solvers import make_solver
 from twolayer.rl import QTables
@@ -94,6 +98,27 @@ def figure_loop_ticks_per_s(
     return done / elapsed
 
 
+def solve_figures(trials: int = 10, seed: int = 0) -> dict[str, float]:
+    """The pipeline's default planning solve (incremental pruning) of the planning POMDP
+    estimated from ``trials`` collection trials: seconds and the solver's error bound."""
+    world = load_map("default")
+    config = ControllerConfig()
+    data = collect(
+        world,
+        CollectConfig(trials=trials, workers=1, seed=seed),
+        hand_config=config.hand,
+        coder_config=config.coder,
+    )
+    model = estimate(data, world.goal_state, coder=config.coder)
+    result = plan(model.pomdp, PlanConfig())
+    stats = result.solution.stats
+    return {
+        "solve_seconds": float(stats.seconds),
+        "solve_error_bound": float(stats.error_bound) if stats.error_bound is not None else -1.0,
+        "solve_vectors": float(stats.vectors),
+    }
+
+
 FIGURES: dict[str, Callable[[argparse.Namespace], float]] = {
     "loop_ticks_per_s": lambda a: figure_loop_ticks_per_s(
         a.ticks, a.vectors, a.seed, trials=a.trials
@@ -114,7 +139,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--trials", type=int, default=10)
     args = parser.parse_args()
-    print(json.dumps({key: round(fn(args), 1) for key, fn in FIGURES.items()}))
+    out = {key: round(fn(args), 1) for key, fn in FIGURES.items()}
+    out.update({k: round(v, 2) for k, v in solve_figures(args.trials, args.seed).items()})
+    print(json.dumps(out))
 
 
 if __name__ == "__main__":
