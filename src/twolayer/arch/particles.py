@@ -32,7 +32,9 @@ and at least every ``update_ticks`` ticks; m = 1 is one tick):
    simulator's IR noise (:func:`observation_table`; clipped to ``[floor, 1 − floor]``);
 3. the belief over abstract states is the weighted histogram of the particles' states;
 4. resampling (systematic) when the effective sample size falls below half the particles or
-   when random particles are due: the number of particles after it is ``per_state`` times
+   when ℓ_fast has fallen below 0.9·ℓ_slow (below), and after 8 updates without one while
+   more than ``n_min`` particles live: the number of particles after it is
+   ``per_bin`` times
    the number of pose bins (20 mm × 20 mm × 30°) that hold a particle, within
    ``[n_min, n_max]`` (a spread-out belief keeps many particles, a sharp one few), and a
    fraction ``max(0, 1 − ℓ_fast/ℓ_slow)`` of them (at least ``inject``) is drawn afresh
@@ -105,14 +107,22 @@ P_SIZE = 4
 ) = range(14)
 _P_SIZE = 14
 
-# ``meta`` layout (float64): particle count, ℓ_slow, ℓ_fast, resampling count
-_M_N, _M_SLOW, _M_FAST, _M_STAMP = 0, 1, 2, 3
-META_SIZE = 4
+# ``meta`` layout (float64): particle count, ℓ_slow, ℓ_fast, resampling count, updates
+# since the last resampling
+_M_N, _M_SLOW, _M_FAST, _M_STAMP, _M_SINCE = 0, 1, 2, 3, 4
+META_SIZE = 5
+
+_RESIZE_UPDATES = 8
+"""Updates after which a resampling is forced while more than the smallest count live, so
+that the count follows the cloud's spread even when the weights stay even."""
 
 BIN_MM = 20.0
 """Width [mm] of the x/y bins that size the particle count after a resampling."""
 BIN_HEADINGS = 12
 """Heading bins (30°) of the same."""
+
+_FRESH_TRIGGER = 0.1
+"""A drop of ℓ_fast below 0.9·ℓ_slow forces a resampling with fresh particles."""
 
 _STRIDE_BITS = 22  # counter = (tick << 22) | (index << 2) | draw
 _RESAMPLE_INDEX = (1 << 20) - 1  # the index of the resampling draw
@@ -468,7 +478,7 @@ _HEADING_ANGLE = np.array([0.5 * math.pi, 0.0, -0.5 * math.pi, math.pi])
 def init_particles(
     pm: ParticleMap, belief: np.ndarray, n: int, seed: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(particles (n_max, 4), meta (4,)) with n particles drawn from ``belief`` (S,): a state
+    """(particles (n_max, 4), meta (5,)) with n particles drawn from ``belief`` (S,): a state
     by its mass, a free x/y bin centre of its position, a heading within ±45° of its compass
     direction (draws of tick 0 of ``seed``)."""
     b = np.asarray(belief, dtype=np.float64)
@@ -551,7 +561,7 @@ def pf_step_nb(
     Args:
         pf: (n_max, 4) particles (x [mm], y [mm], theta [rad], weight); the first
             ``meta[0]`` rows are live.
-        meta: (3,) live count, ℓ_slow, ℓ_fast.
+        meta: (5,) live count, ℓ_slow, ℓ_fast, resamplings, updates since the last one.
         seed, tick: the counter-based generator's key (``tick`` ≥ 1).
         left, right: the commanded wheel speeds of the ticks.
         ticks: how many ticks (≥ 1) ran with that command since the last update: the
@@ -629,7 +639,12 @@ def pf_step_nb(
             belief[s] = 1.0 / belief.shape[0]
     ratio = fast / slow if slow > 0.0 else 1.0
     fresh_frac = max(0.0, 1.0 - ratio)
-    if sq * n > 2.0 or fresh_frac > 0.0:  # effective sample size 1/sq below n/2
+    # resample when the effective sample size 1/sq is below n/2, or when the observations
+    # fit clearly worse than they used to (fresh particles are due)
+    meta[_M_SINCE] += 1.0
+    resize = meta[_M_SINCE] >= _RESIZE_UPDATES and n > params[_P_NMIN]
+    if sq * n > 2.0 or fresh_frac > _FRESH_TRIGGER or resize:
+        meta[_M_SINCE] = 0.0
         stamp = meta[_M_STAMP] + 1.0
         meta[_M_STAMP] = stamp
         occupied = 0
@@ -752,7 +767,10 @@ def pf_step_reference(
     belief = belief / mass if mass > 0.0 else np.full(n_states, 1.0 / n_states)
     ratio = fast / slow if slow > 0.0 else 1.0
     fresh_frac = max(0.0, 1.0 - ratio)
-    if sq * n > 2.0 or fresh_frac > 0.0:
+    meta[_M_SINCE] += 1.0
+    resize = meta[_M_SINCE] >= _RESIZE_UPDATES and n > params[_P_NMIN]
+    if sq * n > 2.0 or fresh_frac > _FRESH_TRIGGER or resize:
+        meta[_M_SINCE] = 0.0
         meta[_M_STAMP] += 1.0
         nbx = math.ceil(pm.field.shape[1] / (finv * BIN_MM))
         nby = math.ceil(pm.field.shape[0] / (finv * BIN_MM))
