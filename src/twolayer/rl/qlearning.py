@@ -65,7 +65,7 @@ class QConfig:
     """
 
     actions: tuple[tuple[int, int], ...] = ((8, 8), (5, 8), (8, 5), (-4, 4), (4, -4))
-    alpha: float = 0.2
+    alpha: float = 0.05
     gamma: float = 0.99
     epsilon: float = 0.05
     bins: tuple[float, ...] = (150.0, 600.0)
