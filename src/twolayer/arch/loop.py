@@ -45,7 +45,7 @@ from numba import njit
 
 from twolayer.arch.behaviours import Behaviour, hand_command_nb, next_turned_nb
 from twolayer.arch.coder import N_PSEUDO, bits_nb, encode_nb
-from twolayer.arch.config import CoderConfig, ControllerConfig, HandCodedConfig
+from twolayer.arch.config import CoderConfig, ControllerConfig, HandCodedConfig, TrackerConfig
 from twolayer.arch.particles import (
     init_particles,
     n_bins,
@@ -471,6 +471,25 @@ def _sim_inputs(world: World, faults: Faults, noise: bool) -> tuple[np.ndarray, 
     return field, model
 
 
+_EVENT_CACHE: dict[int, tuple[EventModel, TrackerConfig, tuple]] = {}
+
+
+def _event_arrays(
+    event_model: EventModel, tracker: TrackerConfig
+) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
+    """(hazard, likelihood, sparse events) of an event model under a tracker configuration,
+    cached per model (by identity; the cache holds the model, so an id is never reused)."""
+    hit = _EVENT_CACHE.get(id(event_model))
+    if hit is not None and hit[0] is event_model and hit[1] == tracker:
+        return hit[2]
+    hazard, likelihood = tracker_arrays(event_model, tracker)
+    arrays = (hazard, likelihood, tuple(sparse_events(event_model.T)))
+    if len(_EVENT_CACHE) >= 16:
+        _EVENT_CACHE.clear()
+    _EVENT_CACHE[id(event_model)] = (event_model, tracker, arrays)
+    return arrays
+
+
 class _Streams:
     """The three random streams, drawn in blocks (module docstring). Blocks start at 64 rows
     and double up to ``block`` rows, so short runs draw little."""
@@ -635,7 +654,7 @@ def _make_episode(
         belief /= belief.sum()
     ts = np.array([-1.0, 0.0, 0.0, 0.0])
     o0 = encode_nb(readings, pairs, coder.combine_code, coder.threshold)
-    hazard, likelihood = tracker_arrays(event_model, config.tracker)
+    hazard, likelihood, events = _event_arrays(event_model, config.tracker)
     tc = config.tracker
     pf_on = tc.kind == "particles"
     if pf_on:
@@ -702,7 +721,7 @@ def _make_episode(
         belief,
         np.empty(n_s),
         ts,
-        *sparse_events(event_model.T),
+        *events,
         pf_on,
         pf,
         pf_meta,
