@@ -105,7 +105,10 @@ P_SIZE = 4
     _P_FAST,
     _P_FIELD_INV_RES,
 ) = range(14)
-_P_SIZE = 14
+_P_LUT = 14
+"""``params[14 + q]`` is P(bit = 1) of table byte q clipped to [floor, 1 − floor],
+``params[14 + 256 + q]`` its complement."""
+_P_SIZE = _P_LUT + 2 * 256
 
 # ``meta`` layout (float64): particle count, ℓ_slow, ℓ_fast, resampling count, updates
 # since the last resampling
@@ -421,6 +424,11 @@ def pack_params(pm: ParticleMap, config: TrackerConfig) -> np.ndarray:
     p[_P_SLOW] = 0.01
     p[_P_FAST] = 0.2
     p[_P_FIELD_INV_RES] = float(pm.model[kernels.M_INV_RES])
+    floor = float(config.bit_floor)
+    for q in range(256):
+        one = min(max(q * _Q_INV, floor), 1.0 - floor)
+        p[_P_LUT + q] = one
+        p[_P_LUT + 256 + q] = 1.0 - one
     return p
 
 
@@ -514,11 +522,10 @@ def _likelihood(
     h = _heading_bin(theta, n_h)
     j = _bin_index(y, inv, n_y)
     i = _bin_index(x, inv, n_x)
-    floor = params[_P_FLOOR]
     lik = 1.0
     for b in range(N_PSEUDO):
-        p = min(max(table[h, j, i, b] * _Q_INV, floor), 1.0 - floor)
-        lik *= p if (o >> b) & 1 else 1.0 - p
+        off = _P_LUT if (o >> b) & 1 else _P_LUT + 256
+        lik *= params[off + table[h, j, i, b]]
     return lik
 
 
@@ -585,6 +592,11 @@ def pf_step_nb(
     finv = params[_P_FIELD_INV_RES]
     ring = params[_P_RING]
     total = 0.0
+    sq = 0.0
+    n_s = belief.shape[0]
+    if o >= 0:
+        for s in range(n_s):
+            belief[s] = 0.0
     for i in range(n):
         u0, u1, u2 = uniform3(seed, tick, i)
         half = fm * (half0 * (1.0 + turn_noise * (2.0 * u0 - 1.0)) + jitter * (2.0 * u2 - 1.0))
@@ -600,9 +612,15 @@ def pf_step_nb(
         theta = kernels.wrap_angle(theta + half)
         pf[i, 2] = theta
         if o >= 0:
-            w = pf[i, 3] * _likelihood(table, params, pf[i, 0], pf[i, 1], theta, o)
+            px = pf[i, 0]
+            py = pf[i, 1]
+            w = pf[i, 3] * _likelihood(table, params, px, py, theta, o)
             pf[i, 3] = w
             total += w
+            sq += w * w
+            s = kernels.state_of(model, px, py, theta)
+            if s >= 0:
+                belief[s] += w
     if o < 0:  # motion only
         return
     # the running means of the observation's likelihood (weights summed to 1 before)
@@ -612,31 +630,29 @@ def pf_step_nb(
     fast = total if fast == 0.0 else fast + params[_P_FAST] * (total - fast)
     meta[_M_SLOW] = slow
     meta[_M_FAST] = fast
-    if not total > 0.0:
+    if total > 0.0:
+        inv = 1.0 / total
+        for i in range(n):
+            pf[i, 3] *= inv
+        sq *= inv * inv
+    else:  # no particle fits: even weights
+        for s in range(n_s):
+            belief[s] = 0.0
         for i in range(n):
             pf[i, 3] = 1.0 / n
-        total = 1.0
-    inv = 1.0 / total
-    sq = 0.0
-    for i in range(n):
-        w = pf[i, 3] * inv
-        pf[i, 3] = w
-        sq += w * w
-    for s in range(belief.shape[0]):
-        belief[s] = 0.0
-    for i in range(n):
-        s = kernels.state_of(model, pf[i, 0], pf[i, 1], pf[i, 2])
-        if s >= 0:
-            belief[s] += pf[i, 3]
+            s = kernels.state_of(model, pf[i, 0], pf[i, 1], pf[i, 2])
+            if s >= 0:
+                belief[s] += 1.0 / n
+        sq = 1.0 / n
     mass = 0.0
-    for s in range(belief.shape[0]):
+    for s in range(n_s):
         mass += belief[s]
     if mass > 0.0:
-        for s in range(belief.shape[0]):
+        for s in range(n_s):
             belief[s] /= mass
     else:
-        for s in range(belief.shape[0]):
-            belief[s] = 1.0 / belief.shape[0]
+        for s in range(n_s):
+            belief[s] = 1.0 / n_s
     ratio = fast / slow if slow > 0.0 else 1.0
     fresh_frac = max(0.0, 1.0 - ratio)
     # resample when the effective sample size 1/sq is below n/2, or when the observations
@@ -742,27 +758,33 @@ def pf_step_reference(
     h = np.clip(((live[:, 2] + math.pi) * (n_h / (2.0 * math.pi))).astype(np.int64), 0, n_h - 1)
     j = np.minimum(np.where(live[:, 1] > 0, live[:, 1] * inv, 0).astype(np.int64), n_y - 1)
     i = np.minimum(np.where(live[:, 0] > 0, live[:, 0] * inv, 0).astype(np.int64), n_x - 1)
-    p = np.clip(table[h, j, i] * _Q_INV, params[_P_FLOOR], 1.0 - params[_P_FLOOR])
+    q = table[h, j, i].astype(np.int64)
     lik = np.ones(n)
     for b in range(N_PSEUDO):
-        lik = lik * (p[:, b] if (o >> b) & 1 else 1.0 - p[:, b])
+        lik = lik * params[(_P_LUT if (o >> b) & 1 else _P_LUT + 256) + q[:, b]]
     w = live[:, 3] * lik
     total = float(sum(w.tolist()))  # the kernel's left-to-right order
+    sq = float(sum((w * w).tolist()))
+    states = [kernels.state_of(pm.model, a, b, c) for a, b, c in live[:, :3]]
     slow, fast = meta[_M_SLOW], meta[_M_FAST]
     slow = total if slow == 0.0 else slow + params[_P_SLOW] * (total - slow)
     fast = total if fast == 0.0 else fast + params[_P_FAST] * (total - fast)
     meta[_M_SLOW], meta[_M_FAST] = slow, fast
-    if not total > 0.0:
-        w = np.full(n, 1.0 / n)
-        total = 1.0
-    w = w * (1.0 / total)
-    live[:, 3] = w
-    sq = float(sum((w * w).tolist()))
     belief = np.zeros(n_states)
-    states = [kernels.state_of(pm.model, a, b, c) for a, b, c in live[:, :3]]
-    for s, ww in zip(states, w, strict=True):
-        if s >= 0:
-            belief[s] += ww
+    if total > 0.0:
+        for st, ww in zip(states, w, strict=True):
+            if st >= 0:
+                belief[st] += ww
+        inv_t = 1.0 / total
+        w = w * inv_t
+        sq = sq * (inv_t * inv_t)
+    else:
+        w = np.full(n, 1.0 / n)
+        for st in states:
+            if st >= 0:
+                belief[st] += 1.0 / n
+        sq = 1.0 / n
+    live[:, 3] = w
     mass = float(sum(belief.tolist()))
     belief = belief / mass if mass > 0.0 else np.full(n_states, 1.0 / n_states)
     ratio = fast / slow if slow > 0.0 else 1.0
