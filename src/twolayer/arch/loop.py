@@ -47,6 +47,7 @@ from twolayer.arch.behaviours import Behaviour, hand_command_nb, next_turned_nb
 from twolayer.arch.coder import N_PSEUDO, bits_nb, encode_nb
 from twolayer.arch.config import CoderConfig, ControllerConfig, HandCodedConfig, TrackerConfig
 from twolayer.arch.particles import (
+    PARAM_SIZE,
     init_particles,
     n_bins,
     pack_params,
@@ -673,7 +674,7 @@ def _make_episode(
         pf = pf_scratch = np.zeros((1, 4))
         pf_stamps = np.zeros(1, dtype=np.int64)
         pf_meta = np.zeros(5)
-        pf_arrays = (np.zeros((1, 1, 1, 4), dtype=np.float32), np.zeros(14), field, model,
+        pf_arrays = (np.zeros((1, 1, 1, 4), dtype=np.uint8), np.zeros(PARAM_SIZE), field, model,
                      np.zeros((1, 2)))  # fmt: skip
     ts[TS_MOST_LIKELY] = int(np.argmax(belief))
     acc = np.empty(alpha_t.shape[1])

@@ -75,6 +75,7 @@ from twolayer.sim.robot import (
 )
 
 __all__ = [
+    "PARAM_SIZE",
     "P_SIZE",
     "ParticleMap",
     "init_particles",
@@ -109,6 +110,8 @@ _P_LUT = 14
 """``params[14 + q]`` is P(bit = 1) of table byte q clipped to [floor, 1 − floor],
 ``params[14 + 256 + q]`` its complement."""
 _P_SIZE = _P_LUT + 2 * 256
+PARAM_SIZE = _P_SIZE
+"""Length of the kernel's parameter vector (:func:`pack_params`)."""
 
 # ``meta`` layout (float64): particle count, ℓ_slow, ℓ_fast, resampling count, updates
 # since the last resampling
