@@ -410,8 +410,15 @@ def _clearance(field: np.ndarray, inv_res: float, x: float, y: float) -> bool:
     return bool(kernels.field_at(field, inv_res, x, y) >= RING_RADIUS_MM)
 
 
+_PARAMS: dict[tuple[int, TrackerConfig], tuple[ParticleMap, np.ndarray]] = {}
+
+
 def pack_params(pm: ParticleMap, config: TrackerConfig) -> np.ndarray:
-    """The kernel's float64 parameter vector of a map and a tracker configuration."""
+    """The kernel's float64 parameter vector of a map and a tracker configuration (cached
+    per map, by identity, and configuration; read-only)."""
+    hit = _PARAMS.get((id(pm), config))
+    if hit is not None and hit[0] is pm:
+        return hit[1]
     p = np.zeros(_P_SIZE)
     p[_P_INV_RES] = 1.0 / pm.resolution_mm
     p[_P_NH] = pm.n_headings
@@ -428,10 +435,13 @@ def pack_params(pm: ParticleMap, config: TrackerConfig) -> np.ndarray:
     p[_P_FAST] = 0.2
     p[_P_FIELD_INV_RES] = float(pm.model[kernels.M_INV_RES])
     floor = float(config.bit_floor)
-    for q in range(256):
-        one = min(max(q * _Q_INV, floor), 1.0 - floor)
-        p[_P_LUT + q] = one
-        p[_P_LUT + 256 + q] = 1.0 - one
+    lut = np.clip(np.arange(256) * _Q_INV, floor, 1.0 - floor)
+    p[_P_LUT : _P_LUT + 256] = lut
+    p[_P_LUT + 256 : _P_LUT + 512] = 1.0 - lut
+    p.setflags(write=False)
+    if len(_PARAMS) >= 32:
+        _PARAMS.clear()
+    _PARAMS[(id(pm), config)] = (pm, p)
     return p
 
 
