@@ -56,6 +56,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -92,8 +93,6 @@ P_SIZE = 4
 # ``params`` layout (float64)
 (
     _P_INV_RES,
-    _P_NH,
-    _P_FLOOR,
     _P_TURN,
     _P_MOVE,
     _P_JITTER,
@@ -105,10 +104,10 @@ P_SIZE = 4
     _P_SLOW,
     _P_FAST,
     _P_FIELD_INV_RES,
-) = range(14)
-_P_LUT = 14
-"""``params[14 + q]`` is P(bit = 1) of table byte q clipped to [floor, 1 − floor],
-``params[14 + 256 + q]`` its complement."""
+) = range(12)
+_P_LUT = 12
+"""``params[12 + q]`` is P(bit = 1) of table byte q clipped to [floor, 1 − floor],
+``params[12 + 256 + q]`` its complement."""
 _P_SIZE = _P_LUT + 2 * 256
 PARAM_SIZE = _P_SIZE
 """Length of the kernel's parameter vector (:func:`pack_params`)."""
@@ -136,34 +135,34 @@ _INJECT_BASE = 1 << 19  # indices of the injected particles' draws
 
 
 @njit(cache=True, inline="always")
-def uniform(seed: np.uint64, tick: int, index: int, draw: int) -> float:
-    """A U[0, 1) draw: splitmix64 (Steele, Lea & Flood 2014) of ``seed`` plus the counter
-    ``(tick << 22) | (index << 2) | draw`` times the golden-ratio increment."""
-    c = (np.uint64(tick) << np.uint64(_STRIDE_BITS)) | (
-        (np.uint64(index) << np.uint64(2)) | np.uint64(draw)
-    )
+def _splitmix(seed: np.uint64, tick: np.uint64, index: Any, draw: np.uint64) -> Any:
+    """splitmix64 (Steele, Lea & Flood 2014) of ``seed`` plus the counter
+    ``(tick << 22) | (index << 2) | draw`` times the golden-ratio increment; all uint64
+    (scalars here; the NumPy reference calls the plain function on arrays of indices)."""
+    c = (tick << np.uint64(_STRIDE_BITS)) | ((index << np.uint64(2)) | draw)
     z = seed + (c + np.uint64(1)) * np.uint64(0x9E3779B97F4A7C15)
     z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
     z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    z = z ^ (z >> np.uint64(31))
-    return float(z >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+    return z ^ (z >> np.uint64(31))
 
 
+_U53 = 1.0 / 9007199254740992.0
 _U21 = 1.0 / (1 << 21)
 _MASK21 = (1 << 21) - 1
 
 
 @njit(cache=True, inline="always")
+def uniform(seed: np.uint64, tick: int, index: int, draw: int) -> float:
+    """A U[0, 1) draw: the top 53 bits of :func:`_splitmix` of the counter."""
+    z = _splitmix(seed, np.uint64(tick), np.uint64(index), np.uint64(draw))
+    return float(z >> np.uint64(11)) * _U53
+
+
+@njit(cache=True, inline="always")
 def uniform3(seed: np.uint64, tick: int, index: int) -> tuple[float, float, float]:
     """Three U[0, 1) draws on a 2⁻²¹ grid from the bits 43..63, 22..42 and 1..21 of one
-    :func:`uniform` hash (draw 3 of the counter)."""
-    c = (np.uint64(tick) << np.uint64(_STRIDE_BITS)) | (
-        (np.uint64(index) << np.uint64(2)) | np.uint64(3)
-    )
-    z = seed + (c + np.uint64(1)) * np.uint64(0x9E3779B97F4A7C15)
-    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    z = z ^ (z >> np.uint64(31))
+    :func:`_splitmix` hash (draw 3 of the counter)."""
+    z = _splitmix(seed, np.uint64(tick), np.uint64(index), np.uint64(3))
     m = np.uint64(_MASK21)
     return (
         float(z >> np.uint64(43)) * _U21,
@@ -172,17 +171,21 @@ def uniform3(seed: np.uint64, tick: int, index: int) -> tuple[float, float, floa
     )
 
 
+def _splitmix_np(seed: np.uint64, tick: int, index: np.ndarray, draw: int) -> np.ndarray:
+    """:func:`_splitmix` for an array of indices (uint64 wrap-around is intended)."""
+    idx = np.asarray(index, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        return np.asarray(
+            _splitmix.py_func(np.uint64(seed), np.uint64(tick), idx, np.uint64(draw)),
+            dtype=np.uint64,
+        )
+
+
 def _uniform3_np(
     seed: np.uint64, tick: int, index: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`uniform3` for an array of indices."""
-    with np.errstate(over="ignore"):
-        idx = np.asarray(index, dtype=np.uint64)
-        c = (np.uint64(tick) << np.uint64(_STRIDE_BITS)) | ((idx << np.uint64(2)) | np.uint64(3))
-        z = np.uint64(seed) + (c + np.uint64(1)) * np.uint64(0x9E3779B97F4A7C15)
-        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-        z = z ^ (z >> np.uint64(31))
+    z = _splitmix_np(seed, tick, index, 3)
     m = np.uint64(_MASK21)
     return (
         (z >> np.uint64(43)).astype(np.float64) * _U21,
@@ -193,14 +196,7 @@ def _uniform3_np(
 
 def _uniform_np(seed: np.uint64, tick: int, index: np.ndarray, draw: int) -> np.ndarray:
     """:func:`uniform` for an array of indices (the reference's draws)."""
-    with np.errstate(over="ignore"):
-        idx = np.asarray(index, dtype=np.uint64)
-        c = (np.uint64(tick) << np.uint64(_STRIDE_BITS)) | ((idx << np.uint64(2)) | np.uint64(draw))
-        z = np.uint64(seed) + (c + np.uint64(1)) * np.uint64(0x9E3779B97F4A7C15)
-        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-        z = z ^ (z >> np.uint64(31))
-    return (z >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
+    return (_splitmix_np(seed, tick, index, draw) >> np.uint64(11)).astype(np.float64) * _U53
 
 
 # ---- the observation table and the free poses --------------------------------------------
@@ -421,8 +417,6 @@ def pack_params(pm: ParticleMap, config: TrackerConfig) -> np.ndarray:
         return hit[1]
     p = np.zeros(_P_SIZE)
     p[_P_INV_RES] = 1.0 / pm.resolution_mm
-    p[_P_NH] = pm.n_headings
-    p[_P_FLOOR] = config.bit_floor
     p[_P_TURN] = config.turn_noise
     p[_P_MOVE] = config.move_noise
     p[_P_JITTER] = config.heading_jitter
@@ -549,11 +543,18 @@ def _pose_bin(x: float, y: float, theta: float, nbx: int, nby: int) -> int:
     return (_heading_bin(theta, BIN_HEADINGS) * nby + j) * nbx + i
 
 
+@njit(cache=True, inline="always")
+def _bin_grid(field: np.ndarray, finv: float) -> tuple[int, int]:
+    """(x bins, y bins) of the pose bins over a clearance field whose cells are 1/finv mm."""
+    return (
+        math.ceil(field.shape[1] / (finv * BIN_MM)),
+        math.ceil(field.shape[0] / (finv * BIN_MM)),
+    )
+
+
 def n_bins(pm: ParticleMap) -> int:
     """The length of the kernel's ``stamps`` work space for a map."""
-    finv = float(pm.model[kernels.M_INV_RES])
-    nbx = math.ceil(pm.field.shape[1] / (finv * BIN_MM))
-    nby = math.ceil(pm.field.shape[0] / (finv * BIN_MM))
+    nbx, nby = _bin_grid(pm.field, float(pm.model[kernels.M_INV_RES]))
     return nbx * nby * BIN_HEADINGS
 
 
@@ -677,8 +678,7 @@ def pf_step_nb(
         stamp = meta[_M_STAMP] + 1.0
         meta[_M_STAMP] = stamp
         occupied = 0
-        nbx = math.ceil(field.shape[1] / (finv * BIN_MM))
-        nby = math.ceil(field.shape[0] / (finv * BIN_MM))
+        nbx, nby = _bin_grid(field, finv)
         for i in range(n):
             k = _pose_bin(pf[i, 0], pf[i, 1], pf[i, 2], nbx, nby)
             if stamps[k] != stamp:
@@ -807,8 +807,7 @@ def pf_step_reference(
     if sq * n > 2.0 or fresh_frac > _FRESH_TRIGGER or resize:
         meta[_M_SINCE] = 0.0
         meta[_M_STAMP] += 1.0
-        nbx = math.ceil(pm.field.shape[1] / (finv * BIN_MM))
-        nby = math.ceil(pm.field.shape[0] / (finv * BIN_MM))
+        nbx, nby = _bin_grid(pm.field, finv)
         occupied = len({_pose_bin(a, b, c, nbx, nby) for a, b, c in live[:, :3]})
         m = int(min(max(params[_P_PER_STATE] * occupied, params[_P_NMIN]), params[_P_NMAX]))
         fresh = min(max(int(params[_P_INJECT]), int(fresh_frac * m)), m // 2)
