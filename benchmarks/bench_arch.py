@@ -21,6 +21,7 @@ Run: ``taskset -c 0 python benchmarks/bench_arch.py [--ticks N] [--vectors K]``
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import time
 from collections.abc import Callable
@@ -30,32 +31,32 @@ import numpy as np
 from twolayer.arch.behaviours import hand_prior_tables
 from twolayer.arch.collect import CollectConfig, collect
 from twolayer.arch.config import ControllerConfig
-from twolayer.arch.estimate import EstimateConfig, estimate, planning_pomdp
+from twolayer.arch.estimate import EstimatedModel, estimate
 from twolayer.arch.loop import run_episode
 from twolayer.arch.plan import PlanConfig, plan
-from twolayer.arch.tracker import EventModel
+from twolayer.pomdp import POMDP
 from twolayer.pomdp.solvers import make_solver
 from twolayer.rl import QTables
-from twolayer.sim import World, load_map
+from twolayer.sim import load_map
 
 
-def estimated_model(
-    world: World, config: ControllerConfig, trials: int, seed: int = 0
-) -> EventModel:
-    """The event model of ``trials`` collection trials (as ``twolayer collect`` estimates it)."""
+@functools.cache
+def estimated(trials: int, seed: int) -> EstimatedModel:
+    """The default map's model of ``trials`` collection trials with the default controller
+    (as ``twolayer collect`` estimates it), collected once per process."""
+    world = load_map("default")
+    config = ControllerConfig()
     data = collect(
         world,
         CollectConfig(trials=trials, workers=1, seed=seed),
         hand_config=config.hand,
         coder_config=config.coder,
     )
-    return estimate(data, world.goal_state, coder=config.coder).event_model()
+    return estimate(data, world.goal_state, coder=config.coder)
 
 
-def qmdp_policy(model: EventModel) -> tuple[np.ndarray, np.ndarray]:
-    """QMDP alpha vectors of the planning POMDP of the event model (as the pipeline builds
-    it: goal absorbing, −1 per event, +10 at the goal, shaped by the MDP value)."""
-    pomdp = planning_pomdp(model.T, model.sensor_p, model.goal, EstimateConfig())
+def qmdp_policy(pomdp: POMDP) -> tuple[np.ndarray, np.ndarray]:
+    """QMDP alpha vectors of a planning POMDP."""
     sol = make_solver("qmdp").solve(pomdp)
     return np.asarray(sol.policy.vectors), np.asarray(sol.policy.actions)
 
@@ -72,8 +73,9 @@ def figure_loop_ticks_per_s(
     as in :class:`ControllerConfig` (``"tick"``: the policy product on every tick)."""
     world = load_map("default")
     config = ControllerConfig(replan=replan)
-    model = estimated_model(world, config, trials, seed)
-    vectors, actions = qmdp_policy(model)
+    est = estimated(trials, seed)
+    model = est.event_model()
+    vectors, actions = qmdp_policy(est.pomdp)
     rng = np.random.default_rng(seed)
     reps = max(1, -(-n_vectors // len(vectors)))
     vectors = np.tile(vectors, (reps, 1))[:n_vectors] - 1e-6 * np.arange(n_vectors)[:, None]
@@ -101,16 +103,7 @@ def figure_loop_ticks_per_s(
 def solve_figures(trials: int = 10, seed: int = 0) -> dict[str, float]:
     """The pipeline's default planning solve (incremental pruning) of the planning POMDP
     estimated from ``trials`` collection trials: seconds and the solver's error bound."""
-    world = load_map("default")
-    config = ControllerConfig()
-    data = collect(
-        world,
-        CollectConfig(trials=trials, workers=1, seed=seed),
-        hand_config=config.hand,
-        coder_config=config.coder,
-    )
-    model = estimate(data, world.goal_state, coder=config.coder)
-    result = plan(model.pomdp, PlanConfig())
+    result = plan(estimated(trials, seed).pomdp, PlanConfig())
     stats = result.solution.stats
     return {
         "solve_seconds": float(stats.seconds),

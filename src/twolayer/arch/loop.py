@@ -90,8 +90,7 @@ _BLOCK = 1024
 _C_BEH, _C_QS, _C_QA, _C_TICKS, _C_HITS, _C_AGE, _C_TURNED, _C_OVER = 0, 1, 2, 3, 4, 5, 6, 7
 # the particle tracker's pending ticks, their command and the last observation it used
 _C_PEND, _C_PL, _C_PR, _C_PO = 8, 9, 10, 11
-_C_PUPDATES = 12  # particle updates so far (a diagnostic)
-_C_SIZE = 13
+_C_SIZE = 12
 # kernel status
 _ST_BLOCK, _ST_EVENT, _ST_GOAL, _ST_TIMEOUT = 0, 1, 2, 3
 
@@ -294,7 +293,6 @@ def _tick_loop(
                     pf_table, pf_params, pf_field, pf_model, pf_free, pf_scratch, pf_stamps,
                     belief,
                 )  # fmt: skip
-                cs[_C_PUPDATES] += 1
                 pend = 0
             cs[_C_PL] = left
             cs[_C_PR] = right
@@ -304,7 +302,6 @@ def _tick_loop(
                     pf, pf_meta, pf_seed, key + 1, left, right, pend, o, pf_table, pf_params,
                     pf_field, pf_model, pf_free, pf_scratch, pf_stamps, belief,
                 )  # fmt: skip
-                cs[_C_PUPDATES] += 1
                 pend = 0
             cs[_C_PEND] = pend
             cs[_C_PO] = o
