@@ -182,3 +182,19 @@ def test_python_dash_m_runs_pomdp_info(tmp_path: Path) -> None:
     )
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout)["states"] == 2
+
+
+def test_solve_takes_a_blind_start_and_monotone_iteration(
+    tiger: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["pomdp", "solve", str(tiger), "--method", "incprune", "--json"]
+    code, out, _ = run(capsys, *argv, "--initial", "blind", "--monotone")
+    assert code == 0
+    assert last_json(out)["value"] == pytest.approx(19.371368, abs=1e-5)
+    code, _, err = run(capsys, *argv, "--monotone")
+    assert code == 2
+    assert "monotone=True needs initial='blind'" in err
+    argv = ["pomdp", "solve", str(tiger), "--method", "qmdp", "--initial", "blind"]
+    code, _, err = run(capsys, *argv)
+    assert code == 2
+    assert "does not take option(s) initial" in err

@@ -121,7 +121,12 @@ def _info(args: argparse.Namespace) -> int:
 def _solve(args: argparse.Namespace) -> int:
     model = _read_reporting(args.file)
     solver = make_solver(
-        args.method, horizon=args.horizon, epsilon=args.epsilon, time_limit=args.time_limit
+        args.method,
+        horizon=args.horizon,
+        epsilon=args.epsilon,
+        time_limit=args.time_limit,
+        initial=args.initial,
+        monotone=args.monotone,
     )
     solution = solver.solve(model)
     prefix = args.output if args.output is not None else _default_prefix(args.file)
@@ -229,6 +234,17 @@ def register(groups: argparse._SubParsersAction) -> None:
     p.add_argument("--horizon", type=_positive_int, help="number of epochs / backups")
     p.add_argument("--epsilon", type=_positive_float, help="convergence / pruning tolerance")
     p.add_argument("--time-limit", type=_positive_float, metavar="S", help="seconds")
+    p.add_argument(
+        "--initial",
+        choices=("zero", "blind"),
+        help="exact solvers: start value iteration from 0 (default) or the blind policies",
+    )
+    p.add_argument(
+        "--monotone",
+        action="store_const",
+        const=True,
+        help="exact solvers (with --initial blind): keep each input, never lose value",
+    )
     p.add_argument(
         "-o", "--output", metavar="PREFIX", help="output prefix (default: FILE's stem, here)"
     )

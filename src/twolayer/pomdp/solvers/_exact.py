@@ -1,7 +1,8 @@
 """The value-iteration loop shared by the exact solvers (enumeration, witness, incprune).
 
 Value iteration over piecewise-linear convex value functions (Sondik 1971; Smallwood & Sondik
-1973) starts from ``V_0 = {0}`` and applies an exact backup ``V_n = H V_{n-1}`` per epoch; the
+1973) starts from ``V_0 = {0}`` (or, with ``initial="blind"``, from the blind policies'
+values) and applies an exact backup ``V_n = H V_{n-1}`` per epoch; the
 solvers differ only in how they compute ``H`` (see each module). This module owns the epoch
 loop, the stopping rule, the error bound, the time limit and the policy graph.
 
@@ -52,6 +53,7 @@ import scipy.sparse.linalg as spla
 from twolayer.errors import InputError
 from twolayer.pomdp.model import POMDP
 from twolayer.pomdp.policy import AlphaVectorPolicy, PolicyGraph
+from twolayer.pomdp.solvers._pointbased import blind_lower_bound, prepare
 from twolayer.pomdp.solvers.base import Solution, SolveStats
 from twolayer.pomdp.solvers.kernels import (
     DEFAULT_TOL,
@@ -206,6 +208,16 @@ class Options:
     caps the epochs of an infinite-horizon solve; ``evaluate`` (infinite horizon, discount
     below 1) mixes the exact values of each epoch's policy graph into the next backup's
     input, which reaches the fixed point in a few epochs instead of hundreds.
+
+    ``initial`` (infinite horizon, discount below 1): ``"zero"`` starts from ``V_0 = {0}``,
+    ``"blind"`` from the values of the blind policies "always take action a" (one vector per
+    action, :func:`~twolayer.pomdp.solvers._pointbased.blind_lower_bound` iterated from
+    below to 1e-12), a lower bound on ``V*``.
+    ``monotone`` (needs ``initial="blind"``) keeps each backup's input in the next one:
+    ``U_n = prune(V_n U X_n U U_{n-1})``. Every vector involved is then the value of a real
+    policy, so ``U_n`` is a lower bound on ``V*`` that never decreases, however coarse the
+    epsilon-pruning; a solve that does not converge returns the epoch whose ``V_n(b0)`` is
+    highest (docs/solvers-exact.md, "Monotone iteration").
     """
 
     horizon: int | None = None
@@ -214,6 +226,8 @@ class Options:
     stop_delta: float = 1e-9
     max_iterations: int | None = 10_000
     evaluate: bool = True
+    initial: str = "zero"
+    monotone: bool = False
 
 
 def check_options(opts: Options, name: str) -> None:
@@ -228,6 +242,23 @@ def check_options(opts: Options, name: str) -> None:
         raise InputError(f"{name}: stop_delta must be positive, not {opts.stop_delta}")
     if opts.max_iterations is not None and opts.max_iterations < 1:
         raise InputError(f"{name}: max_iterations must be at least 1")
+    if opts.initial not in INITIAL_VALUES:
+        raise InputError(
+            f"{name}: initial must be one of {', '.join(INITIAL_VALUES)}, not {opts.initial!r}"
+        )
+    if opts.initial != "zero" and opts.horizon is not None:
+        raise InputError(f"{name}: initial={opts.initial!r} needs an infinite horizon")
+    if not isinstance(opts.monotone, bool):
+        raise InputError(f"{name}: monotone must be true or false, not {opts.monotone!r}")
+    if opts.monotone and opts.initial != "blind":
+        raise InputError(
+            f"{name}: monotone=True needs initial='blind' (a lower bound to start from); "
+            "from V_0 = 0 the kept inputs need not be achievable values"
+        )
+
+
+INITIAL_VALUES = ("zero", "blind")
+"""The accepted values of :attr:`Options.initial`."""
 
 
 def _residual(ctx: Context, new: np.ndarray, old: np.ndarray, delta: float) -> float:
@@ -292,24 +323,33 @@ def evaluate_controller(
     return values if np.all(np.isfinite(values)) else None
 
 
-def _accelerate(ctx: Context, current: VectorSet, previous: np.ndarray) -> np.ndarray:
-    """The next backup's input: ``prune(V_n U X)``, ``X`` the values of ``V_n``'s controller.
+def _accelerate(
+    ctx: Context, current: VectorSet, previous: np.ndarray, *, evaluate: bool, keep: bool
+) -> np.ndarray:
+    """The next backup's input: ``prune(V_n U X)``, ``X`` the values of ``V_n``'s controller
+    (``evaluate``), with the last input ``previous`` added when ``keep`` (monotone mode).
 
     The controller follows each vector's one-step choices, with the previous-epoch vector
     replaced by the nearest vector of ``V_n`` (as in the returned policy graph). Its exact
     values are achievable, so mixing them in never lowers the input and typically jumps most
     of the way to the fixed point (the idea of policy iteration, Hansen 1998).
     """
-    mapping = _nearest(current.vectors, previous)
-    successors = np.where(current.choices >= 0, mapping[np.maximum(current.choices, 0)], -1)
-    values = evaluate_controller(ctx, current.actions, successors)
-    if values is None:
+    parts = [current.vectors]
+    if evaluate:
+        mapping = _nearest(current.vectors, previous)
+        successors = np.where(current.choices >= 0, mapping[np.maximum(current.choices, 0)], -1)
+        values = evaluate_controller(ctx, current.actions, successors)
+        if values is not None:
+            parts.append(values)
+    if keep:
+        parts.append(previous)
+    if len(parts) == 1:
         return current.vectors
-    both = np.vstack([current.vectors, values])
+    both = np.vstack(parts)
     beliefs: dict[int, np.ndarray] = {}
-    keep = ctx.prune(both, witness_of=beliefs)
-    ctx.anchors = np.array([beliefs[int(k)] for k in keep])
-    return both[keep]
+    kept = ctx.prune(both, witness_of=beliefs)
+    ctx.anchors = np.array([beliefs[int(k)] for k in kept])
+    return both[kept]
 
 
 def _nearest(targets: np.ndarray, queries: np.ndarray) -> np.ndarray:
@@ -346,7 +386,16 @@ def solve_exact(model: POMDP, opts: Options, backup: Backup, *, stages: int, nam
         deadline=deadline,
     )
     impossible = O.max(axis=1) <= 0.0  # (A, Z): observation o never follows action a
-    previous = np.zeros((1, dense.n_states))
+    if opts.initial == "blind":
+        if gamma >= 1.0:
+            raise InputError(f"{name}: initial='blind' needs a discount below 1")
+        start_set = blind_lower_bound(prepare(dense), tol=1e-12)
+        previous = start_set[ctx.prune(start_set)]
+    else:
+        previous = np.zeros((1, dense.n_states))
+    values_b0: list[float] = []
+    epoch_seconds: list[float] = []
+    best: tuple[float, VectorSet, np.ndarray, float] | None = None
     current: VectorSet | None = None
     last_previous = previous
     epoch_sizes: list[int] = []
@@ -368,18 +417,29 @@ def solve_exact(model: POMDP, opts: Options, backup: Backup, *, stages: int, nam
         residual = new_residual
         epoch += 1
         epoch_sizes.append(len(current))
+        values_b0.append(float(np.max(current.vectors @ dense.start)))
+        epoch_seconds.append(time.perf_counter() - start_time)
+        if opts.monotone and (best is None or values_b0[-1] > best[0]):
+            best = (values_b0[-1], current, last_previous, residual)
         if opts.horizon is None and residual < opts.stop_delta:
             converged = True
             break
-        if opts.horizon is None and opts.evaluate and gamma < 1.0:
+        mix = opts.horizon is None and opts.evaluate and gamma < 1.0
+        if mix or opts.monotone:
             try:
-                previous = _accelerate(ctx, current, last_previous)
+                previous = _accelerate(
+                    ctx, current, last_previous, evaluate=mix, keep=opts.monotone
+                )
             except OutOfTime:
                 break
     if current is None:
         raise InputError(
             f"{name}: the time limit of {opts.time_limit} s passed before the first epoch ended"
         )
+    if best is not None and not converged:
+        # Monotone mode returns the epoch that is best at b0: V_n itself need not rise (the
+        # epsilon-pruning of each backup loses up to e), only its input U_n does.
+        _, current, last_previous, residual = best
     e = stages * opts.epsilon
     if opts.horizon is not None and epoch == opts.horizon:
         powers = epoch if gamma == 1.0 else (1.0 - gamma**epoch) / (1.0 - gamma)
@@ -419,6 +479,8 @@ def solve_exact(model: POMDP, opts: Options, backup: Backup, *, stages: int, nam
             "previous_vectors": last_previous,
             "previous_successors": current.choices,
             "stop_delta": opts.stop_delta,
+            "epoch_values": tuple(values_b0),
+            "epoch_seconds": tuple(epoch_seconds),
         },
     )
     return Solution(policy=policy, stats=stats, lower=lower, upper=upper, graph=graph)
