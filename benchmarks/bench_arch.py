@@ -112,15 +112,25 @@ def solve_figures(trials: int = 10, seed: int = 0) -> dict[str, float]:
     }
 
 
+def best_of(repeats: int, measure: Callable[[], float]) -> float:
+    """The highest of ``repeats`` measurements of a rate (each over the same episodes): the
+    least disturbed by other work on a shared machine."""
+    return max(measure() for _ in range(max(1, repeats)))
+
+
 FIGURES: dict[str, Callable[[argparse.Namespace], float]] = {
-    "loop_ticks_per_s": lambda a: figure_loop_ticks_per_s(
-        a.ticks, a.vectors, a.seed, trials=a.trials
+    "loop_ticks_per_s": lambda a: best_of(
+        a.repeats, lambda: figure_loop_ticks_per_s(a.ticks, a.vectors, a.seed, trials=a.trials)
     ),
-    "loop_ticks_per_s_hand": lambda a: figure_loop_ticks_per_s(
-        a.ticks, a.vectors, a.seed, low_level="hand", trials=a.trials
+    "loop_ticks_per_s_hand": lambda a: best_of(
+        a.repeats,
+        lambda: figure_loop_ticks_per_s(
+            a.ticks, a.vectors, a.seed, low_level="hand", trials=a.trials
+        ),
     ),
-    "loop_ticks_per_s_replan_every_tick": lambda a: figure_loop_ticks_per_s(
-        a.ticks, a.vectors, a.seed, "tick", trials=a.trials
+    "loop_ticks_per_s_replan_every_tick": lambda a: best_of(
+        a.repeats,
+        lambda: figure_loop_ticks_per_s(a.ticks, a.vectors, a.seed, "tick", trials=a.trials),
     ),
 }
 
@@ -131,6 +141,7 @@ def main() -> None:
     parser.add_argument("--vectors", type=int, default=64)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--trials", type=int, default=10)
+    parser.add_argument("--repeats", type=int, default=3, help="best of this many runs")
     args = parser.parse_args()
     out = {key: round(fn(args), 1) for key, fn in FIGURES.items()}
     out.update({k: round(v, 2) for k, v in solve_figures(args.trials, args.seed).items()})

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from numba.core.registry import CPUDispatcher
 
 from twolayer.sim import kernels, reference
 from twolayer.sim.faults import Faults, actuator_table, range_scale, sensor_table
@@ -347,3 +348,11 @@ def test_field_from_the_worlds_distance_transform_equals_the_computed_one() -> N
     np.testing.assert_array_equal(
         kernels.clearance_field(grid, RES, world.clearance_mm), kernels.clearance_field(grid, RES)
     )
+
+
+def test_every_kernel_is_compiled_without_the_numba_runtime() -> None:
+    """No reference counting inside a tick (module docstring, Structure): every compiled
+    function of the module carries ``_nrt=False``."""
+    compiled = [v for v in vars(kernels).values() if isinstance(v, CPUDispatcher)]
+    assert len(compiled) >= 15
+    assert all(fn.targetoptions.get("_nrt") is False for fn in compiled)

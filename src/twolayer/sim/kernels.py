@@ -29,8 +29,16 @@ The kernels take few arguments (each one costs time on every call from Python):
 Structure. Every helper of the public kernels is declared ``inline="always"``: numba inlines
 it into its caller's IR, so no call inside a tick hands over arrays (each array passed to a
 compiled call costs a reference-count increment and decrement; over the nested helpers of a
-tick that measured about a fifth of the tick). A batch steps its robots one after the other
-with the code of one robot, so a robot of a batch follows exactly its single-robot path.
+tick that measured about a fifth of the tick). Inlining still leaves about 21 reference-count
+calls per robot-tick (each inlined helper's array parameters, each row view), which numba's
+reference-count pruning does not remove across the kernels' loops and branches; each is an
+atomic operation. No kernel here allocates an array or raises with a runtime value, so all
+are compiled without the numba runtime (numba's ``_nrt=False`` option, which its own test
+suite uses): no reference counting at all. A robot standing still then costs about 50–75 ns
+per tick instead of 180, and the moving batch's kernel about 400 ns per robot-tick instead
+of 450 (bit-identical results). A kernel added here that allocates fails to compile under
+that option and must drop it. A batch steps its robots one after the other with the code of
+one robot, so a robot of a batch follows exactly its single-robot path.
 Sensing a batch's robots together with the robot index innermost (structure of arrays: all
 probes of all robots branch-free, or compacted to the probes that can still hit) and a
 branch-free test of all ring points were measured slower than these per-robot loops with
@@ -63,7 +71,7 @@ Column 13 + k (the k-th normal) is the extra Gaussian noise of sensor k (× its 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numba import njit
@@ -143,6 +151,8 @@ MOTOR_SPAN = MOTOR_FACTOR_RANGE[1] - MOTOR_FACTOR_RANGE[0]
 IR_LO = IR_NOISE_RANGE[0]
 IR_SPAN = IR_NOISE_RANGE[1] - IR_NOISE_RANGE[0]
 COS_SECTOR = math.cos(SECTOR_HALF_WIDTH_RAD)
+_COMPILE: dict[str, Any] = {"cache": True, "_nrt": False}
+"""numba options of every kernel here: cached, and no numba runtime (module docstring)."""
 _CLEARANCE_MARGIN_MM = 1e-3
 _SKIP_MARGIN = 1.0 + 1e-9  # safety factor on the distances the kernels skip by
 
@@ -281,7 +291,7 @@ def clearance_field(
     return np.ascontiguousarray(np.where(dist > 0, stored, 0.0), dtype=np.uint8)
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **_COMPILE)
 def wrap_angle(theta: float) -> float:
     """theta wrapped to (−π, π] [rad]; exact for |theta| < 3π."""
     if theta > math.pi:
@@ -291,7 +301,7 @@ def wrap_angle(theta: float) -> float:
     return theta
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **_COMPILE)
 def field_at(field: np.ndarray, inv_res: float, px: float, py: float) -> float:
     """The clearance bound [mm] at the point (px, py) [mm]: −1 when occupied or outside."""
     fx = px * inv_res
@@ -301,7 +311,7 @@ def field_at(field: np.ndarray, inv_res: float, px: float, py: float) -> float:
     return field[int(fy), int(fx)] - 1.0
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **_COMPILE)
 def state_of(model: np.ndarray, x: float, y: float, theta: float) -> int:
     """The abstract state 4·position + heading of a pose, −1 off the state grid (or none).
 
@@ -329,7 +339,7 @@ def state_of(model: np.ndarray, x: float, y: float, theta: float) -> int:
     return 4 * position + heading
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **_COMPILE)
 def _ring_next(model: np.ndarray, i: int, n_ring: int, clear: float) -> int:
     """The first ring point after point i that its clearance ``clear`` ≥ 0 [mm] does not
     clear: the first j > i with (j − i)·h ≥ ``clear``, h the longest ring step (times the
@@ -339,7 +349,7 @@ def _ring_next(model: np.ndarray, i: int, n_ring: int, clear: float) -> int:
     return i + max(jump, 1)
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **_COMPILE)
 def ring_hits(
     field: np.ndarray, model: np.ndarray, x: float, y: float, c: float, s: float
 ) -> tuple[int, bool, float, float]:
@@ -377,7 +387,7 @@ def ring_hits(
     return n_hits, end_hit, sx, sy
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **_COMPILE)
 def ring_clear(field: np.ndarray, model: np.ndarray, x: float, y: float) -> bool:
     """Whether no ring test point of a robot centred at (x, y) [mm] hits an obstacle."""
     inv_res = model[M_INV_RES]
@@ -393,7 +403,7 @@ def ring_clear(field: np.ndarray, model: np.ndarray, x: float, y: float) -> bool
     return True
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **_COMPILE)
 def _move(
     field: np.ndarray,
     model: np.ndarray,
@@ -451,7 +461,7 @@ def _move(
     return True
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **_COMPILE)
 def _sense_raw(field: np.ndarray, model: np.ndarray, state: np.ndarray) -> None:
     """The noise-free readings at the state's pose into ``state[S_RAW:]``, marked valid.
 
@@ -497,7 +507,7 @@ def _sense_raw(field: np.ndarray, model: np.ndarray, state: np.ndarray) -> None:
     state[S_RAW_OK] = 1.0
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **_COMPILE)
 def _sense_row(model: np.ndarray, state: np.ndarray, rand: np.ndarray) -> None:
     """The 8 faulty, noisy readings from ``state[S_RAW:]`` into ``state[S_READ:]``; ``rand``
     is one row of 21 or, when no sensor has Gaussian noise, of 13 columns.
@@ -525,7 +535,7 @@ def _sense_row(model: np.ndarray, state: np.ndarray, rand: np.ndarray) -> None:
         state[S_READ + k] = override if override >= 0.0 else value
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **_COMPILE)
 def _fail(command: int, delta: float, probability: float, u: float) -> int:
     if u < probability:
         d = int(delta)
@@ -536,7 +546,7 @@ def _fail(command: int, delta: float, probability: float, u: float) -> int:
     return command
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **_COMPILE)
 def _act(
     field: np.ndarray,
     model: np.ndarray,
@@ -579,7 +589,7 @@ def _act(
     return bump, fresh
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **_COMPILE)
 def _step_row(
     field: np.ndarray,
     model: np.ndarray,
@@ -595,7 +605,7 @@ def _step_row(
     return bump
 
 
-@njit(cache=True)
+@njit(**_COMPILE)
 def sense(
     field: np.ndarray,
     model: np.ndarray,
@@ -610,7 +620,7 @@ def sense(
     _sense_row(model, state, rand[t])
 
 
-@njit(cache=True)
+@njit(**_COMPILE)
 def sense_rows(
     field: np.ndarray,
     model: np.ndarray,
@@ -629,7 +639,7 @@ def sense_rows(
         _sense_row(model, state, rand[t, i])
 
 
-@njit(cache=True)
+@njit(**_COMPILE)
 def place_rows(
     field: np.ndarray,
     model: np.ndarray,
@@ -671,7 +681,7 @@ def place_rows(
     return -1
 
 
-@njit(cache=True)
+@njit(**_COMPILE)
 def first_overlap(field: np.ndarray, model: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> int:
     """The first index i whose ring at (xs[i], ys[i]) [mm] is not clear (:func:`ring_clear`),
     −1 when all are clear."""
@@ -681,7 +691,7 @@ def first_overlap(field: np.ndarray, model: np.ndarray, xs: np.ndarray, ys: np.n
     return -1
 
 
-@njit(cache=True)
+@njit(**_COMPILE)
 def step(
     field: np.ndarray,
     model: np.ndarray,
@@ -696,7 +706,7 @@ def step(
     return _step_row(field, model, state, left, right, rand[t])
 
 
-@njit(cache=True)
+@njit(**_COMPILE)
 def run_fixed(
     field: np.ndarray,
     model: np.ndarray,
@@ -718,7 +728,7 @@ def run_fixed(
     return n_bumps
 
 
-@njit(cache=True)
+@njit(**_COMPILE)
 def step_batch(
     field: np.ndarray,
     model: np.ndarray,
@@ -741,7 +751,7 @@ def step_batch(
     return n_bumps
 
 
-@njit(cache=True)
+@njit(**_COMPILE)
 def run_batch(
     field: np.ndarray,
     model: np.ndarray,
