@@ -356,3 +356,40 @@ def test_every_kernel_is_compiled_without_the_numba_runtime() -> None:
     compiled = [v for v in vars(kernels).values() if isinstance(v, CPUDispatcher)]
     assert len(compiled) >= 15
     assert all(fn.targetoptions.get("_nrt") is False for fn in compiled)
+
+
+@pytest.mark.parametrize(
+    ("faults", "plain"),
+    [
+        (Faults(), True),
+        (Faults(impairment=0.35, impairment_mode="range"), True),  # probes move, readings not
+        (Faults(actuator_delta=(0, 2)), True),
+        (Faults(impairment=0.2), False),
+        (Faults(dead=(3,)), False),
+        (Faults(stuck=((5, 200.0),)), False),
+        (Faults(noise_std=((0, 10.0),)), False),
+    ],
+)
+def test_the_model_flags_sensor_faults_that_change_no_reading(faults: Faults, plain: bool) -> None:
+    assert model_for(faults)[-1] == (1.0 if plain else 0.0)
+
+
+def test_the_fast_readings_without_sensor_faults_equal_the_general_ones_bit_for_bit() -> None:
+    rng = np.random.default_rng(8)
+    grid = cluttered_grid(8)
+    field = kernels.clearance_field(grid, RES)
+    fast = model_for(Faults())
+    general = fast.copy()
+    general[-1] = 0.0  # the same (identity) fault table, taken through the general path
+    k = 600
+    rand = random_rows(rng, (k,))
+    lefts, rights = commands(rng, k)
+    start = free_start(grid, rng)
+    out = {}
+    for name, model in (("fast", fast), ("general", general)):
+        state = start.copy()
+        states = np.empty((k, kernels.STATE_SIZE))
+        kernels.run_fixed(field, model, state, lefts, rights, rand, states)
+        out[name] = states
+    assert np.any(out["fast"][:, kernels.S_READ : kernels.S_READ + 8] > 0.0)
+    np.testing.assert_array_equal(out["fast"], out["general"])

@@ -194,11 +194,13 @@ def pack_model(
     Besides the inputs it stores each probe's distance from its sensor and each sensor's reach
     (its farthest probe's distance) [mm], with which the kernels skip probes and sensors that
     cannot hit anything; after the ring the length of the polyline through the ring points
-    from the first one to each [mm] (M,), and last the longest step between consecutive ring
+    from the first one to each [mm] (M,), then the longest step between consecutive ring
     points [mm] (one number, h): the points i < j lie at most (j − i)·h apart, so a free ring
-    point of clearance c clears the ⌈c / h⌉ − 1 points after it (:func:`ring_hits`). (The
-    kernels use h; the polyline keeps the layout of earlier versions, so that compiled code
-    cached against it stays valid.)
+    point of clearance c clears the ⌈c / h⌉ − 1 points after it (:func:`ring_hits`), and last
+    1.0 when ``sensor_tab`` leaves every reading as it is (factor 1, no Gaussian noise, no
+    stuck value), else 0.0 (:func:`_plain_offset`; the readings then skip the fault table).
+    (The kernels use h; the polyline keeps the layout of earlier versions, so that compiled
+    code cached against it stays valid.)
     """
     probes = np.asarray(probes, float).reshape(N_SENSORS, N_PROBE_POINTS, 3)
     ring = np.asarray(ring, float).reshape(-1, 2)
@@ -235,8 +237,16 @@ def pack_model(
             ring.ravel(),
             arc * _SKIP_MARGIN,
             [step * _SKIP_MARGIN],
+            [1.0 if _plain_sensors(sensor_tab) else 0.0],
         ]
     )
+
+
+def _plain_sensors(sensor_tab: np.ndarray) -> bool:
+    """Whether a :func:`twolayer.sim.faults.sensor_table` changes no reading: every factor 1,
+    every Gaussian std 0, no stuck value (all overrides negative)."""
+    tab = np.asarray(sensor_tab, float).reshape(3, N_SENSORS)
+    return bool(np.all(tab[0] == 1.0) and np.all(tab[1] == 0.0) and np.all(tab[2] < 0.0))
 
 
 def unpack_model(model: np.ndarray) -> Model:
@@ -508,13 +518,33 @@ def _sense_raw(field: np.ndarray, model: np.ndarray, state: np.ndarray) -> None:
 
 
 @njit(inline="always", **_COMPILE)
+def _plain_offset(model: np.ndarray) -> int:
+    """Index in ``model`` of the flag that the sensor faults change no reading (the last
+    entry, after the ring's variable-length block)."""
+    return M_RING + 3 * int(model[M_NRING]) + 1
+
+
+@njit(inline="always", **_COMPILE)
 def _sense_row(model: np.ndarray, state: np.ndarray, rand: np.ndarray) -> None:
     """The 8 faulty, noisy readings from ``state[S_RAW:]`` into ``state[S_READ:]``; ``rand``
     is one row of 21 or, when no sensor has Gaussian noise, of 13 columns.
 
     The loop over the sensors has no branches (selects only); the Gaussian term is added
-    only for a sensor with a nonzero std (adding 0 · a finite normal would change no bit)."""
+    only for a sensor with a nonzero std (adding 0 · a finite normal would change no bit).
+    Without sensor faults (the flag of :func:`pack_model`) the fault table is skipped: its
+    factor 1 and absent override change no bit either, and this loop was ~17 % of a moving
+    robot-tick's instructions."""
     noise = model[M_NOISE] != 0.0
+    if model[_plain_offset(model)] != 0.0:
+        for k in range(N_SENSORS):
+            total = state[S_RAW + k]
+            u = rand[U_IR + k]
+            low = math.floor(u * IR_NOISE_FLOOR)
+            high = min(total * (IR_LO + IR_SPAN * u), IR_MAX)
+            noisy = low if total < IR_NOISE_FLOOR else high
+            total = noisy if noise else total
+            state[S_READ + k] = min(max(total, 0.0), IR_MAX)
+        return
     has_normals = rand.shape[0] > N_NOISE
     if not has_normals:
         for k in range(N_SENSORS):

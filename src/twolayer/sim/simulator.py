@@ -401,7 +401,10 @@ class BatchSimulator(_Core):
             )
         if robots.size and robots.dtype.kind not in "iu":
             raise InputError(f"robots must be indices in 0..{self.n_robots - 1}, got {robots}")
-        poses[:, 2] = [_wrap(v) if math.isfinite(v) else v for v in poses[:, 2].tolist()]
+        theta = poses[:, 2]
+        outside = np.flatnonzero(~((theta > -math.pi) & (theta <= math.pi)))  # NaN included
+        for j in outside.tolist():  # _wrap is the identity on (-pi, pi]
+            theta[j] = _wrap(theta[j]) if math.isfinite(theta[j]) else theta[j]
         if self._t >= self._block:
             self._refill()
         robots = robots.astype(np.int64, copy=False)
