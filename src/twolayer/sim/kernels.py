@@ -500,10 +500,13 @@ def _sense_raw(field: np.ndarray, model: np.ndarray, state: np.ndarray) -> None:
         near = M_PDIST + N_PROBE_POINTS * k
         total = 0.0
         for r in range(N_RAYS):
-            for p in range(N_PROBES):
+            # A ray's probes are nearest first: skip those nearer to the sensor than any
+            # obstacle (free), then test the rest without comparing distances again.
+            p0 = 0
+            while p0 < N_PROBES and model[near + r * N_PROBES + p0] < sensor_clear:
+                p0 += 1
+            for p in range(p0, N_PROBES):
                 q = r * N_PROBES + p
-                if model[near + q] < sensor_clear:
-                    continue  # nearer to the sensor than any obstacle: free
                 px = model[base + 3 * q]
                 py = model[base + 3 * q + 1]
                 fx = (x + (c * px - s * py)) * inv_res
