@@ -6,19 +6,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pomdp_oracle import tiger
 
 from twolayer.errors import InputError
-from twolayer.pomdp import POMDP, make_solver
+from twolayer.pomdp import make_solver
 from twolayer.pomdp.io import read_pomdp
-
-
-def _tiger(discount: float = 0.95) -> POMDP:
-    listen = np.eye(2)
-    reset = np.full((2, 2), 0.5)
-    T = np.array([listen, reset, reset])
-    O = np.array([[[0.85, 0.15], [0.15, 0.85]], reset, reset])
-    R = np.array([[-1.0, -1.0], [-100.0, 10.0], [10.0, -100.0]])
-    return POMDP(T, O, R, discount, np.array([0.5, 0.5]))
 
 
 def _grid(n_states: int) -> np.ndarray:
@@ -34,7 +26,7 @@ def _surface(vectors: np.ndarray, beliefs: np.ndarray) -> np.ndarray:
 def test_a_blind_start_converges_to_the_same_value_function(
     shared_pomdp_dir: Path, monotone: bool
 ) -> None:
-    for model in (_tiger(), read_pomdp(shared_pomdp_dir / "4x4.95.POMDP")):
+    for model in (tiger(), read_pomdp(shared_pomdp_dir / "4x4.95.POMDP")):
         plain = make_solver("incprune").solve(model)
         blind = make_solver("incprune", initial="blind", monotone=monotone).solve(model)
         assert plain.stats.converged and blind.stats.converged
@@ -81,14 +73,14 @@ def test_monotone_iteration_gets_4x3_within_2e_3_of_the_sarsop_upper_bound(
 
 def test_bad_initial_and_monotone_options_are_input_errors() -> None:
     with pytest.raises(InputError, match="monotone=True needs initial='blind'"):
-        make_solver("incprune", monotone=True).solve(_tiger())
+        make_solver("incprune", monotone=True).solve(tiger())
     with pytest.raises(InputError, match="initial must be one of zero, blind"):
-        make_solver("witness", initial="random").solve(_tiger())
+        make_solver("witness", initial="random").solve(tiger())
     with pytest.raises(InputError, match="needs an infinite horizon"):
-        make_solver("incprune", initial="blind", horizon=3).solve(_tiger())
+        make_solver("incprune", initial="blind", horizon=3).solve(tiger())
     with pytest.raises(InputError, match="discount below 1"):
-        make_solver("incprune", initial="blind").solve(_tiger(1.0))
+        make_solver("incprune", initial="blind").solve(tiger(discount=1.0))
     with pytest.raises(InputError, match="monotone must be true or false"):
-        make_solver("incprune", initial="blind", monotone="yes").solve(_tiger())
+        make_solver("incprune", initial="blind", monotone="yes").solve(tiger())
     with pytest.raises(InputError, match="does not take option"):
         make_solver("pbvi", initial="blind")

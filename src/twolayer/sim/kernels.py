@@ -528,6 +528,16 @@ def _plain_offset(model: np.ndarray) -> int:
 
 
 @njit(inline="always", **_COMPILE)
+def _ir_noise(total: float, u: float, noise: bool) -> float:
+    """A noise-free reading ``total`` with the IR noise of uniform draw ``u`` (when ``noise``):
+    ⌊7u⌋ below the noise floor, else × (0.9 + 0.2·u), at most IR_MAX."""
+    low = math.floor(u * IR_NOISE_FLOOR)
+    high = min(total * (IR_LO + IR_SPAN * u), IR_MAX)
+    noisy = low if total < IR_NOISE_FLOOR else high
+    return noisy if noise else total
+
+
+@njit(inline="always", **_COMPILE)
 def _sense_row(model: np.ndarray, state: np.ndarray, rand: np.ndarray) -> None:
     """The 8 faulty, noisy readings from ``state[S_RAW:]`` into ``state[S_READ:]``; ``rand``
     is one row of 21 or, when no sensor has Gaussian noise, of 13 columns.
@@ -540,12 +550,7 @@ def _sense_row(model: np.ndarray, state: np.ndarray, rand: np.ndarray) -> None:
     noise = model[M_NOISE] != 0.0
     if model[_plain_offset(model)] != 0.0:
         for k in range(N_SENSORS):
-            total = state[S_RAW + k]
-            u = rand[U_IR + k]
-            low = math.floor(u * IR_NOISE_FLOOR)
-            high = min(total * (IR_LO + IR_SPAN * u), IR_MAX)
-            noisy = low if total < IR_NOISE_FLOOR else high
-            total = noisy if noise else total
+            total = _ir_noise(state[S_RAW + k], rand[U_IR + k], noise)
             state[S_READ + k] = min(max(total, 0.0), IR_MAX)
         return
     has_normals = rand.shape[0] > N_NOISE
@@ -554,12 +559,7 @@ def _sense_row(model: np.ndarray, state: np.ndarray, rand: np.ndarray) -> None:
             if model[M_SENSOR + N_SENSORS + k] != 0.0:
                 raise ValueError("a sensor has Gaussian noise but the random row has no normals")
     for k in range(N_SENSORS):
-        total = state[S_RAW + k]
-        u = rand[U_IR + k]
-        low = math.floor(u * IR_NOISE_FLOOR)
-        high = min(total * (IR_LO + IR_SPAN * u), IR_MAX)
-        noisy = low if total < IR_NOISE_FLOOR else high
-        total = noisy if noise else total
+        total = _ir_noise(state[S_RAW + k], rand[U_IR + k], noise)
         std = model[M_SENSOR + N_SENSORS + k]
         if has_normals:
             total = total + std * rand[N_NOISE + k] if std != 0.0 else total
