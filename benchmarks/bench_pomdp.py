@@ -37,8 +37,8 @@ from pathlib import Path  # noqa: E402
 from twolayer.pomdp import make_solver  # noqa: E402
 from twolayer.pomdp.io import read_pomdp  # noqa: E402
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "pomdp"
-"""The shared benchmark files (the repository is checked out beside ``shared/``)."""
+DATA = Path(__file__).resolve().parents[1] / "data" / "pomdp"
+"""The benchmark files shipped in ``data/pomdp`` (provenance in its SOURCES.md)."""
 
 EXACT_PROBLEMS = (
     "tiger.95",

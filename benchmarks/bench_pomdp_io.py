@@ -19,7 +19,7 @@ from pathlib import Path
 from twolayer.errors import InputError
 from twolayer.pomdp.io import read_pomdp
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "pomdp"
+DATA = Path(__file__).resolve().parents[1] / "data" / "pomdp"
 
 
 def main() -> None:

@@ -27,7 +27,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "pomdp"
+DATA = Path(__file__).resolve().parents[1] / "data" / "pomdp"
 SMALL = ["tiger.95", "4x3.95", "cheese.95", "shuttle.95", "network", "mini-hall2", "4x4.95"]
 TABLE = [
     "network",

@@ -59,7 +59,7 @@ R:open-right : tiger-left : * : * 10
 R:open-right : tiger-right : * : * -100
 """
 
-SHARED_POMDP_DIR = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "pomdp"
+SHARED_POMDP_DIR = Path(__file__).resolve().parents[2] / "data" / "pomdp"
 """The benchmark files (as in conftest.py; needed here at collection time)."""
 
 
