@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from twolayer.arch.behaviour_run import run_behaviour
 from twolayer.arch.behaviours import Behaviour, HandCodedConfig, hand_command, hand_command_nb
-from twolayer.arch.loop import run_behaviour
 from twolayer.errors import InputError
 from twolayer.sim import load_map
 

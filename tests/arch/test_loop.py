@@ -5,17 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from twolayer.arch.behaviour_run import run_behaviour
 from twolayer.arch.behaviours import Behaviour, hand_command
 from twolayer.arch.coder import encode
 from twolayer.arch.config import ControllerConfig, TrackerConfig
-from twolayer.arch.loop import (
-    _sim_inputs,
-    _Streams,
-    controller_records,
-    run_behaviour,
-    run_episode,
-)
+from twolayer.arch.loop import controller_records, run_episode
 from twolayer.arch.particles import init_particles, pack_params, particle_map, pf_step_reference
+from twolayer.arch.streams import Streams, sim_inputs
 from twolayer.arch.tracker import TS_MOST_LIKELY, EventModel, reward_of, tracker_step
 from twolayer.pomdp import POMDP
 from twolayer.pomdp.solvers import make_solver
@@ -73,8 +69,8 @@ def policy(event_model):
 
 def _reference_episode(world, event_model, vectors, actions, tables, config, pose, rng, n):
     """The loop of twolayer.arch.loop in plain Python/NumPy (same random streams)."""
-    field, model = _sim_inputs(world, kernels_faults(), config.noise)
-    streams = _Streams(rng, 50)
+    field, model = sim_inputs(world, kernels_faults(), config.noise)
+    streams = Streams(rng, 50)
     sim = np.zeros(kernels.STATE_SIZE)
     sim[:3] = pose
     streams.ensure()

@@ -10,8 +10,9 @@ import pytest
 from numba.core.registry import CPUDispatcher
 
 from twolayer.sim import kernels, reference
-from twolayer.sim.faults import Faults, actuator_table, range_scale, sensor_table
+from twolayer.sim.faults import Faults, actuator_table, sensor_table
 from twolayer.sim.robot import RING_DIRECTIONS, RING_RADIUS_MM, probe_table
+from twolayer.sim.simulator import robot_model
 from twolayer.sim.world import World
 
 RES = 2.0
@@ -33,16 +34,7 @@ def cluttered_grid(seed: int, n: int = 160) -> np.ndarray:
 
 
 def model_for(faults: Faults, *, noise: bool = True, accel_limit: int | None = None) -> np.ndarray:
-    return kernels.pack_model(
-        RES,
-        probe_table(range_scale(faults)),
-        RING_DIRECTIONS * RING_RADIUS_MM,
-        sensor_table(faults),
-        actuator_table(faults),
-        noise=noise,
-        accel_limit=accel_limit,
-        state_grid=STATE_GRID,
-    )
+    return robot_model(RES, faults, noise=noise, accel_limit=accel_limit, state_grid=STATE_GRID)
 
 
 def free_start(grid: np.ndarray, rng: np.random.Generator) -> np.ndarray:

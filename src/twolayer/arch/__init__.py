@@ -14,6 +14,7 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from twolayer.arch.behaviour_run import BehaviourRun, run_behaviour
     from twolayer.arch.behaviours import Behaviour, hand_command
     from twolayer.arch.coder import bits, encode
     from twolayer.arch.config import (
@@ -24,14 +25,7 @@ if TYPE_CHECKING:
         QConfig,
         TrackerConfig,
     )
-    from twolayer.arch.loop import (
-        BehaviourRun,
-        ControllerRecord,
-        EpisodeResult,
-        controller_records,
-        run_behaviour,
-        run_episode,
-    )
+    from twolayer.arch.loop import ControllerRecord, EpisodeResult, controller_records, run_episode
     from twolayer.arch.tracker import EventModel, Tracker, TrackerStep, expected_next
 
 _LAZY = {
@@ -45,11 +39,11 @@ _LAZY = {
     "ObservationRule": "twolayer.arch.config",
     "QConfig": "twolayer.arch.config",
     "TrackerConfig": "twolayer.arch.config",
-    "BehaviourRun": "twolayer.arch.loop",
+    "BehaviourRun": "twolayer.arch.behaviour_run",
     "ControllerRecord": "twolayer.arch.loop",
     "EpisodeResult": "twolayer.arch.loop",
     "controller_records": "twolayer.arch.loop",
-    "run_behaviour": "twolayer.arch.loop",
+    "run_behaviour": "twolayer.arch.behaviour_run",
     "run_episode": "twolayer.arch.loop",
     "EventModel": "twolayer.arch.tracker",
     "Tracker": "twolayer.arch.tracker",

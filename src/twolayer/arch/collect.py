@@ -4,7 +4,7 @@ Pyeatt & Howe (§5) estimate the POMDP from runs of the hand-coded behaviours: t
 placed at a random pose in each of the 64 states, each action (forward, turn left, turn
 right) runs until the true abstract state changes or a timeout, and this is repeated for
 ``trials`` trials. Each run is one call of the core's compiled
-:func:`twolayer.arch.loop.run_behaviour`.
+:func:`twolayer.arch.behaviour_run.run_behaviour`.
 
 Randomness. The run of (trial ``k``, state ``s``, action ``a``) draws everything (its start
 pose via :meth:`twolayer.sim.World.sample_pose`, then the simulator's noise) from its own
@@ -183,8 +183,8 @@ def _runs_of_state(
     timeout: int,
 ) -> tuple[list[tuple[int, int, int, int, bool]], NDArray[np.int64], NDArray[np.int64]]:
     """All runs that start in ``state``: ``seeds[k · A + a]`` for trial k and action a."""
+    from twolayer.arch.behaviour_run import run_behaviour
     from twolayer.arch.behaviours import Behaviour
-    from twolayer.arch.loop import run_behaviour
 
     rows: list[tuple[int, int, int, int, bool]] = []
     ones = np.zeros((world.n_states, N_SENSORS), dtype=np.int64)

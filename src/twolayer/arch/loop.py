@@ -8,9 +8,10 @@ One tick (:func:`_tick_loop`), in order:
 2. the simulator moves and senses (:func:`twolayer.sim.kernels.step`);
 3. the coder turns the 8 new readings into an observation
    (:func:`~twolayer.arch.coder.encode_nb`);
-4. the tracker updates the belief and gives the reward
+4. the tracker updates the belief and gives the reward: the particle tracker
+   (:func:`~twolayer.arch.particles.pf_step_nb`) or the event tracker
    (:func:`~twolayer.arch.tracker.tracker_step_nb`);
-5. the planner picks the behaviour of the next tick, ``policy_actions[argmax_k α_k · b]``;
+5. the planner picks the behaviour of the next tick, ``actions[argmax_k α_k · b]``;
 6. with the RL low level: the module that acted learns from (s, a, r, s') — only it —
    (:func:`~twolayer.rl.qlearning.q_update_nb`) when learning is on, then the module of the
    next tick chooses its action ε-greedily in s' (:func:`~twolayer.rl.qlearning.choose_nb`).
@@ -19,23 +20,24 @@ An episode ends when the true state is the goal (success) or after ``max_ticks``
 Before the first tick the robot senses its start pose, the tracker multiplies that
 observation into the initial belief and the first behaviour (and RL action) is chosen.
 
+The kernel takes its inputs as named records, one per part (:class:`SimArrays`,
+:class:`CoderArgs`, :class:`HandArgs`, :class:`TrackerArrays`, :class:`ParticleArrays`,
+:class:`PolicyArrays`, :class:`RLArrays`, :class:`LoopArgs`), each built by one helper
+(``_tracker_arrays``, ``_particle_arrays``, ...); a part that is off (the particle tracker
+with the event tracker, the RL modules with the hand-coded level) gets stand-ins of the same
+types, so one compiled specialisation serves every configuration.
+
 :func:`run_episode` runs the kernel to the end of the episode; :func:`controller_records` is
 the same loop as a Python generator of :class:`ControllerRecord` s: it runs the same kernel,
 asking it to return after every tick on which the most-likely state or the behaviour changed,
-so the per-tick loop exists only once. :func:`run_behaviour` is the data-collection primitive
-(one hand-coded behaviour until the true state changes), also compiled.
+so the per-tick loop exists only once. The data-collection primitive (one hand-coded
+behaviour until the true state changes) is :mod:`twolayer.arch.behaviour_run`.
 
-Random streams. The generator passed in is split with ``rng.spawn(3)`` into: the simulator's
-uniforms (13 per tick) and standard normals (8 per tick), laid out as in
-:mod:`twolayer.sim.kernels` (the start pose's sensing takes the first row), and the
-controller's uniforms (one per ε-greedy choice: the first choice, then one per tick, drawn
-whether or not the RL low level is on). Each stream is drawn in order in blocks, so the result
-depends only on the seed, never on the block size.
+Random streams as in :mod:`twolayer.arch.streams`.
 """
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -44,8 +46,8 @@ import numpy as np
 from numba import njit
 
 from twolayer.arch.behaviours import Behaviour, hand_command_nb, next_turned_nb
-from twolayer.arch.coder import N_PSEUDO, bits_nb, encode_nb
-from twolayer.arch.config import CoderConfig, ControllerConfig, HandCodedConfig, TrackerConfig
+from twolayer.arch.coder import encode_nb
+from twolayer.arch.config import CoderConfig, ControllerConfig, TrackerConfig
 from twolayer.arch.particles import (
     PARAM_SIZE,
     init_particles,
@@ -54,9 +56,11 @@ from twolayer.arch.particles import (
     particle_map,
     pf_step_nb,
 )
+from twolayer.arch.streams import BLOCK, Streams, start_sim
 from twolayer.arch.tracker import (
     TS_MOST_LIKELY,
     EventModel,
+    SparseEvents,
     _argmax,
     observe_nb,
     sparse_events,
@@ -67,22 +71,16 @@ from twolayer.errors import InputError
 from twolayer.rl.discretise import discretise_nb
 from twolayer.rl.qlearning import QTables, choose_nb, q_update_nb
 from twolayer.sim import World, kernels
-from twolayer.sim.faults import Faults, actuator_table, range_scale, sensor_table
-from twolayer.sim.kernels import S_READ, S_STATE, S_X, STATE_SIZE
-from twolayer.sim.robot import RING_DIRECTIONS, RING_RADIUS_MM, probe_table
+from twolayer.sim.faults import Faults
+from twolayer.sim.kernels import S_READ, S_STATE, S_X
 
 __all__ = [
-    "BehaviourRun",
     "ControllerRecord",
     "EpisodeResult",
     "RecordKind",
     "controller_records",
-    "run_behaviour",
     "run_episode",
 ]
-
-_BLOCK = 1024
-"""Most rows of random draws per block (any value gives the same result)."""
 
 # controller state ``cs`` (int64): behaviour, RL state row, RL action, ticks, hits, ticks
 # since the behaviour's activation, the forward behaviour's odometry, overshoot ticks left,
@@ -163,20 +161,151 @@ class ControllerRecord(NamedTuple):
     reached_goal: bool
 
 
-class BehaviourRun(NamedTuple):
-    """One hand-coded behaviour run until the true state changed or the timeout."""
+# ---- the kernel's inputs: named records (numba takes NamedTuples of arrays and scalars) ----
 
-    ticks: int
-    start_state: int
-    """The true state of the start pose."""
-    end_state: int
-    """The true state after the last tick (= start_state when timed out)."""
-    timed_out: bool
-    bits: np.ndarray
-    """(T, 4) uint8: the pseudo-sensor bits after each tick (the last row is seen from the
-    end state when the state changed)."""
-    states: np.ndarray
-    """(T,) int64: the true state after each tick."""
+
+class SimArrays(NamedTuple):
+    """The simulated robot (:mod:`twolayer.sim.kernels`)."""
+
+    field: np.ndarray
+    """(ny, nx) the occupancy grid's clearance field [mm] (``kernels.clearance_field``)."""
+    model: np.ndarray
+    """The packed fixed inputs of the robot (``kernels.pack_model``)."""
+    state: np.ndarray
+    """(STATE_SIZE,) the robot's state (pose, readings, true state), updated in place."""
+
+
+class CoderArgs(NamedTuple):
+    """The observation coder (:class:`~twolayer.arch.config.CoderConfig`)."""
+
+    pairs: np.ndarray
+    """(4, 2) int64: the two IR sensors of each pseudo-sensor."""
+    combine: int
+    """How a pair is combined (``CoderConfig.combine_code``)."""
+    threshold: float
+    """A pseudo-sensor's bit is 1 above this reading [raw IR units]."""
+
+
+class HandArgs(NamedTuple):
+    """The hand-coded low level and how long a behaviour runs past its state change."""
+
+    params: np.ndarray
+    """The hand-coded behaviours' packed settings (``HandCodedConfig.pack``)."""
+    turn_ticks: int
+    """Ticks of a quarter turn [ticks] (0 = turns are not quarter turns; 0 with RL)."""
+    overshoot: int
+    """Ticks a turn goes on after its state change [ticks] (0 = none)."""
+    forward_overshoot: int
+    """Ticks forward goes on after its state change [ticks] (0 = none)."""
+
+
+class TrackerArrays(NamedTuple):
+    """The event tracker (:func:`~twolayer.arch.tracker.tracker_step_nb`) and the belief,
+    which the particle tracker writes too."""
+
+    T: np.ndarray
+    """(A, S, S) the event model's transitions."""
+    hazard: np.ndarray
+    """(A, S) per-tick probability of an event [1 / tick]."""
+    hazard_on: np.ndarray
+    """(A, S) all ones: the hazard at the end of a quarter turn."""
+    hazard_off: np.ndarray
+    """(A, S) all zeros: the hazard while a behaviour runs past its state change."""
+    likelihood: np.ndarray
+    """(16, S) the observation likelihood the tracker multiplies in."""
+    expected: np.ndarray
+    """(A, S) int64: the expected next state of each (behaviour, state)."""
+    rule: int
+    """The observation rule (``TrackerConfig.rule_code``)."""
+    event_mass: float
+    """Belief mass of an event the ``event`` rule waits for (``TrackerConfig.event_mass``)."""
+    prune: float
+    """Belief entries below this are set to 0 (``TrackerConfig.prune``)."""
+    belief: np.ndarray
+    """(S,) the belief, updated in place."""
+    scratch: np.ndarray
+    """(S,) work space."""
+    ts: np.ndarray
+    """(4,) the tracker's state (``TS_*`` offsets: most-likely state first)."""
+    events: SparseEvents
+    """T split into a floor and a sparse rest, for the prediction."""
+
+
+class ParticleArrays(NamedTuple):
+    """The particle tracker (:func:`~twolayer.arch.particles.pf_step_nb`); stand-ins of
+    the same types when the event tracker is used."""
+
+    on: bool
+    """Whether the particle tracker is used (else the event tracker)."""
+    pf: np.ndarray
+    """(N, 4) the particles, updated in place."""
+    meta: np.ndarray
+    """(5,) the filter's running figures, updated in place."""
+    seed: np.uint64
+    """The filter's generator key."""
+    table: np.ndarray
+    """(headings, ny, nx, 4) uint8: the observation table (``ParticleMap.table``)."""
+    params: np.ndarray
+    """(PARAM_SIZE,) the filter's packed settings (``pack_params``)."""
+    field: np.ndarray
+    """The map's clearance field for the particles' collisions."""
+    model: np.ndarray
+    """The noise-free packed robot model for the particles' motion."""
+    free: np.ndarray
+    """(F, 2) free positions for re-injected particles [mm]."""
+    scratch: np.ndarray
+    """(N, 4) work space."""
+    stamps: np.ndarray
+    """(bins,) int64 work space of the histogram."""
+    every: int
+    """Most ticks batched into one particle update [ticks]."""
+
+
+class PolicyArrays(NamedTuple):
+    """The planner: ``actions[argmax_k α_k · b]``."""
+
+    alpha_t: np.ndarray
+    """(S, K) the alpha vectors, transposed."""
+    actions: np.ndarray
+    """(K,) int64: the behaviour of each vector."""
+    acc: np.ndarray
+    """(K,) work space."""
+    every_tick: bool
+    """Whether to choose on every tick (else on a change of the most-likely state)."""
+
+
+class RLArrays(NamedTuple):
+    """The RL low level (:mod:`twolayer.rl.qlearning`); stand-ins with the hand-coded one."""
+
+    on: bool
+    """Whether the RL modules act (else the hand-coded behaviours)."""
+    q: np.ndarray
+    """(3, states, actions) the modules' Q-tables, updated in place when ``learn``."""
+    actions: np.ndarray
+    """(actions, 2) int64: the wheel commands (left, right) of each action [speed units]."""
+    edges: np.ndarray
+    """The IR discretisation's bin edges [raw IR units]."""
+    alpha: float
+    """Learning rate."""
+    gamma: float
+    """Discount per tick."""
+    epsilon: float
+    """Exploration probability of the ε-greedy choice."""
+    learn: bool
+    """Whether the active module learns."""
+    terminal_on_reward: bool
+    """Whether a non-zero reward ends the module's return (no bootstrap)."""
+
+
+class LoopArgs(NamedTuple):
+    """The loop's counters and where an episode ends."""
+
+    cs: np.ndarray
+    """(_C_SIZE,) int64: the controller's state (``_C_*`` offsets), updated in place."""
+    goal: int
+    """The goal state: the episode succeeds when the true state becomes it."""
+    max_ticks: int
+    """The episode fails after this many ticks [ticks]."""
 
 
 # ---- compiled kernels ----------------------------------------------------------------------
@@ -198,275 +327,161 @@ def _policy_nb(
 
 
 @njit(cache=True)
+def _choose_nb(belief: np.ndarray, policy: PolicyArrays) -> int:
+    """The planner's behaviour for ``belief``."""
+    return _policy_nb(belief, policy.alpha_t, policy.actions, policy.acc)
+
+
+@njit(cache=True)
 def _tick_loop(
-    field: np.ndarray,
-    model: np.ndarray,
-    sim: np.ndarray,
+    sim: SimArrays,
+    coder: CoderArgs,
+    hand: HandArgs,
+    tracker: TrackerArrays,
+    particles: ParticleArrays,
+    policy: PolicyArrays,
+    rl: RLArrays,
+    loop: LoopArgs,
     rand: np.ndarray,
     ctl: np.ndarray,
     t0: int,
-    pairs: np.ndarray,
-    combine: int,
-    threshold: float,
-    hand: np.ndarray,
-    turn_ticks: int,
-    overshoot: int,
-    forward_overshoot: int,
-    T: np.ndarray,
-    hazard: np.ndarray,
-    hazard_on: np.ndarray,
-    hazard_off: np.ndarray,
-    likelihood: np.ndarray,
-    expected: np.ndarray,
-    rule: int,
-    event_mass: float,
-    prune: float,
-    belief: np.ndarray,
-    scratch: np.ndarray,
-    ts: np.ndarray,
-    floor: np.ndarray,
-    start: np.ndarray,
-    index: np.ndarray,
-    value: np.ndarray,
-    pf_on: bool,
-    pf: np.ndarray,
-    pf_meta: np.ndarray,
-    pf_seed: np.uint64,
-    pf_table: np.ndarray,
-    pf_params: np.ndarray,
-    pf_field: np.ndarray,
-    pf_model: np.ndarray,
-    pf_free: np.ndarray,
-    pf_scratch: np.ndarray,
-    pf_stamps: np.ndarray,
-    pf_every: int,
-    alpha_t: np.ndarray,
-    policy_actions: np.ndarray,
-    acc: np.ndarray,
-    use_rl: bool,
-    q: np.ndarray,
-    q_actions: np.ndarray,
-    edges: np.ndarray,
-    q_alpha: float,
-    q_gamma: float,
-    q_epsilon: float,
-    learn: bool,
-    terminal_on_reward: bool,
-    cs: np.ndarray,
-    goal: int,
-    max_ticks: int,
-    replan_every_tick: bool,
     stop_on_event: bool,
     record: bool,
     rec_int: np.ndarray,
     rec_pose: np.ndarray,
 ) -> tuple[int, int]:
-    """Runs ticks on random rows t0, t0 + 1, ... until the block ends, the goal, max_ticks or
-    (with ``stop_on_event``) an event; returns (next row, status). ``rec_int`` is (T, 6):
-    true state, most likely, behaviour, RL action, reward, observation."""
-    readings = sim[S_READ : S_READ + 8]
+    """Runs ticks on random rows t0, t0 + 1, ... of ``rand`` (the simulator's draws) and
+    ``ctl`` (the controller's uniforms) until the block ends, the goal, max_ticks or (with
+    ``stop_on_event``) an event; returns (next row, status). With ``record`` row ``tick`` of
+    ``rec_int`` (T, 6) gets the true state, most likely state, behaviour, RL action, reward
+    and observation, and of ``rec_pose`` (T, 3) the pose."""
+    state = sim.state
+    readings = state[S_READ : S_READ + 8]
+    cs = loop.cs
+    belief = tracker.belief
+    ts = tracker.ts
+    ev = tracker.events
+    pf = particles
     t = t0
     while t < rand.shape[0]:
         beh = cs[_C_BEH]
         qa = cs[_C_QA]
         age = cs[_C_AGE]
-        if use_rl:
-            left = q_actions[qa, 0]
-            right = q_actions[qa, 1]
+        if rl.on:
+            left = rl.actions[qa, 0]
+            right = rl.actions[qa, 1]
         else:
-            left, right = hand_command_nb(beh, readings, hand, age, cs[_C_TURNED])
-            cs[_C_TURNED] = next_turned_nb(beh, readings, hand, cs[_C_TURNED], left, right)
-        kernels.step(field, model, sim, left, right, rand, t)
-        o = encode_nb(readings, pairs, combine, threshold)
+            left, right = hand_command_nb(beh, readings, hand.params, age, cs[_C_TURNED])
+            cs[_C_TURNED] = next_turned_nb(beh, readings, hand.params, cs[_C_TURNED], left, right)
+        kernels.step(sim.field, sim.model, state, left, right, rand, t)
+        o = encode_nb(readings, coder.pairs, coder.combine, coder.threshold)
         old_ml = int(ts[TS_MOST_LIKELY])
-        macro = turn_ticks > 0 and beh != 0 and not use_rl
+        macro = hand.turn_ticks > 0 and beh != 0 and not rl.on
         over = cs[_C_OVER]
         age += 1
-        if pf_on:
+        if pf.on:
             # the particles move in batches of ticks with one command (see particles.py): a
             # new command first updates them by the pending ticks of the old one
             pend = cs[_C_PEND]
             key = 2 * cs[_C_TICKS] + 2
             if pend > 0 and (left != cs[_C_PL] or right != cs[_C_PR]):
                 pf_step_nb(
-                    pf, pf_meta, pf_seed, key, cs[_C_PL], cs[_C_PR], pend, cs[_C_PO],
-                    pf_table, pf_params, pf_field, pf_model, pf_free, pf_scratch, pf_stamps,
+                    pf.pf, pf.meta, pf.seed, key, cs[_C_PL], cs[_C_PR], pend, cs[_C_PO],
+                    pf.table, pf.params, pf.field, pf.model, pf.free, pf.scratch, pf.stamps,
                     belief,
                 )  # fmt: skip
                 pend = 0
             cs[_C_PL] = left
             cs[_C_PR] = right
             pend += 1
-            if pend >= pf_every or o != cs[_C_PO]:
+            if pend >= pf.every or o != cs[_C_PO]:
                 pf_step_nb(
-                    pf, pf_meta, pf_seed, key + 1, left, right, pend, o, pf_table, pf_params,
-                    pf_field, pf_model, pf_free, pf_scratch, pf_stamps, belief,
+                    pf.pf, pf.meta, pf.seed, key + 1, left, right, pend, o, pf.table,
+                    pf.params, pf.field, pf.model, pf.free, pf.scratch, pf.stamps, belief,
                 )  # fmt: skip
                 pend = 0
             cs[_C_PEND] = pend
             cs[_C_PO] = o
             ml = _argmax(belief)
             ts[TS_MOST_LIKELY] = ml
-            reward = 0 if ml == old_ml else (1 if ml == expected[beh, old_ml] else -1)
-        elif macro and age < turn_ticks:
+            reward = 0 if ml == old_ml else (1 if ml == tracker.expected[beh, old_ml] else -1)
+        elif macro and age < hand.turn_ticks:
             reward = 0  # inside a quarter turn: one event at its end, no observation
         else:
-            h = hazard_on if macro else (hazard_off if over > 0 else hazard)
+            h = tracker.hazard_on if macro else (tracker.hazard_off if over > 0 else tracker.hazard)
             reward = tracker_step_nb(
-                belief, scratch, T, h, likelihood, expected, beh, o, rule, event_mass, prune,
-                ts, floor, start, index, value,
+                belief, tracker.scratch, tracker.T, h, tracker.likelihood, tracker.expected, beh,
+                o, tracker.rule, tracker.event_mass, tracker.prune, ts, ev.floor, ev.start,
+                ev.cols, ev.value,
             )  # fmt: skip
         ml = int(ts[TS_MOST_LIKELY])
-        true_state = int(sim[S_STATE])
+        true_state = int(state[S_STATE])
         if ml == true_state:
             cs[_C_HITS] += 1
+        run_on = hand.forward_overshoot if beh == 0 else hand.overshoot
         if macro:
-            if age >= turn_ticks:
-                new_beh = _policy_nb(belief, alpha_t, policy_actions, acc)
+            if age >= hand.turn_ticks:
+                new_beh = _choose_nb(belief, policy)
                 age = 0
             else:
                 new_beh = beh
         elif over > 0:
             cs[_C_OVER] = over - 1
             if over == 1:
-                new_beh = _policy_nb(belief, alpha_t, policy_actions, acc)
+                new_beh = _choose_nb(belief, policy)
                 age = 0
             else:
                 new_beh = beh
-        elif ml != old_ml and (forward_overshoot if beh == 0 else overshoot) > 0:
+        elif ml != old_ml and run_on > 0:
             # the behaviour goes on past the state change
-            cs[_C_OVER] = forward_overshoot if beh == 0 else overshoot
+            cs[_C_OVER] = run_on
             new_beh = beh
-        elif replan_every_tick or ml != old_ml:
-            new_beh = _policy_nb(belief, alpha_t, policy_actions, acc)
+        elif policy.every_tick or ml != old_ml:
+            new_beh = _choose_nb(belief, policy)
         else:
             new_beh = beh
         if new_beh != beh:
             age = 0
             cs[_C_TURNED] = 0
         cs[_C_AGE] = age
-        if use_rl:
-            s_next = discretise_nb(readings, edges)
-            if learn:
+        if rl.on:
+            s_next = discretise_nb(readings, rl.edges)
+            if rl.learn:
                 q_update_nb(
-                    q[beh],
+                    rl.q[beh],
                     cs[_C_QS],
                     qa,
                     float(reward),
                     s_next,
-                    q_alpha,
-                    q_gamma,
-                    terminal_on_reward and reward != 0,
+                    rl.alpha,
+                    rl.gamma,
+                    rl.terminal_on_reward and reward != 0,
                 )
             cs[_C_QS] = s_next
-            cs[_C_QA] = choose_nb(q[new_beh, s_next], ctl[t], q_epsilon)
+            cs[_C_QA] = choose_nb(rl.q[new_beh, s_next], ctl[t], rl.epsilon)
         cs[_C_BEH] = new_beh
         tick = cs[_C_TICKS]
         if record:
             rec_int[tick, 0] = true_state
             rec_int[tick, 1] = ml
             rec_int[tick, 2] = beh
-            rec_int[tick, 3] = qa if use_rl else -1
+            rec_int[tick, 3] = qa if rl.on else -1
             rec_int[tick, 4] = reward
             rec_int[tick, 5] = o
             for i in range(3):
-                rec_pose[tick, i] = sim[S_X + i]
+                rec_pose[tick, i] = state[S_X + i]
         cs[_C_TICKS] = tick + 1
         t += 1
-        if true_state == goal:
+        if true_state == loop.goal:
             return t, _ST_GOAL
-        if tick + 1 >= max_ticks:
+        if tick + 1 >= loop.max_ticks:
             return t, _ST_TIMEOUT
         if stop_on_event and (ml != old_ml or new_beh != beh):
             return t, _ST_EVENT
     return t, _ST_BLOCK
 
 
-@njit(cache=True)
-def _behaviour_loop(
-    field: np.ndarray,
-    model: np.ndarray,
-    sim: np.ndarray,
-    rand: np.ndarray,
-    t0: int,
-    behaviour: int,
-    hand: np.ndarray,
-    pairs: np.ndarray,
-    combine: int,
-    threshold: float,
-    start_state: int,
-    done: int,
-    timeout: int,
-    macro_ticks: int,
-    overshoot: int,
-    turned: np.ndarray,
-    bits_out: np.ndarray,
-    states_out: np.ndarray,
-) -> tuple[int, int, bool]:
-    """Ticks of one hand-coded behaviour from row t0 with ``done`` ticks already run; returns
-    (next row, ticks run in all, whether the run is over). With ``macro_ticks`` > 0 the
-    behaviour runs exactly that many ticks (a quarter turn) and only the last tick's bits
-    and state are written (row 0). With ``overshoot`` > 0 the run goes on for that many
-    ticks after the state changed (``turned[1]`` counts them; their bits and states are
-    written after the run's own rows). ``turned`` (3,) int64 carries the forward odometry,
-    whether the state changed and the overshoot ticks run, from call to call."""
-    readings = sim[S_READ : S_READ + 8]
-    t = t0
-    if macro_ticks > 0:
-        while t < rand.shape[0] and done < macro_ticks:
-            left, right = hand_command_nb(behaviour, readings, hand, done, 0)
-            kernels.step(field, model, sim, left, right, rand, t)
-            done += 1
-            t += 1
-        if done >= macro_ticks:
-            bits_nb(readings, pairs, combine, threshold, bits_out[0])
-            states_out[0] = int(sim[S_STATE])
-            return t, done, True
-        return t, done, False
-    while t < rand.shape[0] and (done < timeout or turned[1] == 1):
-        left, right = hand_command_nb(behaviour, readings, hand, done, int(turned[0]))
-        turned[0] = next_turned_nb(behaviour, readings, hand, int(turned[0]), left, right)
-        kernels.step(field, model, sim, left, right, rand, t)
-        row = done + int(turned[2])
-        bits_nb(readings, pairs, combine, threshold, bits_out[row])
-        state = int(sim[S_STATE])
-        states_out[row] = state
-        t += 1
-        if turned[1] == 1:
-            turned[2] += 1
-            if turned[2] >= overshoot:
-                return t, done, True
-            continue
-        done += 1
-        if state != start_state:
-            if overshoot > 0:
-                turned[1] = 1
-                continue
-            return t, done, True
-    return t, done, False
-
-
 # ---- Python side ---------------------------------------------------------------------------
-
-
-@functools.lru_cache(maxsize=16)
-def _sim_inputs(world: World, faults: Faults, noise: bool) -> tuple[np.ndarray, np.ndarray]:
-    """(clearance field, packed model) of the simulator kernels for a world and faults
-    (cached: a world is compared by identity, faults by value; the arrays are read-only)."""
-    field = kernels.clearance_field(np.asarray(world.grid), float(world.resolution_mm))
-    model = kernels.pack_model(
-        float(world.resolution_mm),
-        probe_table(range_scale(faults)),
-        RING_DIRECTIONS * RING_RADIUS_MM,
-        sensor_table(faults),
-        actuator_table(faults),
-        noise=noise,
-        accel_limit=None,
-        state_grid=world.state_grid,
-    )
-    field.setflags(write=False)
-    model.setflags(write=False)
-    return field, model
 
 
 _EVENT_CACHE: dict[int, tuple[EventModel, TrackerConfig, tuple]] = {}
@@ -474,75 +489,18 @@ _EVENT_CACHE: dict[int, tuple[EventModel, TrackerConfig, tuple]] = {}
 
 def _event_arrays(
     event_model: EventModel, tracker: TrackerConfig
-) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
+) -> tuple[np.ndarray, np.ndarray, SparseEvents]:
     """(hazard, likelihood, sparse events) of an event model under a tracker configuration,
     cached per model (by identity; the cache holds the model, so an id is never reused)."""
     hit = _EVENT_CACHE.get(id(event_model))
     if hit is not None and hit[0] is event_model and hit[1] == tracker:
         return hit[2]
     hazard, likelihood = tracker_arrays(event_model, tracker)
-    arrays = (hazard, likelihood, tuple(sparse_events(event_model.T)))
+    arrays = (hazard, likelihood, sparse_events(event_model.T))
     if len(_EVENT_CACHE) >= 16:
         _EVENT_CACHE.clear()
     _EVENT_CACHE[id(event_model)] = (event_model, tracker, arrays)
     return arrays
-
-
-class _Streams:
-    """The three random streams, drawn in blocks (module docstring). Blocks start at 64 rows
-    and double up to ``block`` rows, so short runs draw little."""
-
-    def __init__(self, rng: np.random.Generator, block: int = _BLOCK) -> None:
-        self._u_rng, self._n_rng, self._c_rng, p_rng = rng.spawn(4)
-        self.pf_seed = np.uint64(int(p_rng.integers(0, 2**63)))
-        """The particle tracker's generator key."""
-        self.first = float(self._c_rng.random())
-        """The controller stream's first value (the first ε-greedy choice)."""
-        self._cap = max(1, block)
-        self._next = min(64, self._cap)
-        self.rand = np.empty((0, kernels.RAND_PER_TICK))
-        self.ctl = np.empty(0)
-        self.t = 0
-
-    def ensure(self) -> None:
-        """Draws the next block when the current one is used up."""
-        if self.t >= self.rand.shape[0]:
-            n = self._next
-            self._next = min(2 * n, self._cap)
-            self.rand = np.empty((n, kernels.RAND_PER_TICK))
-            self.rand[:, : kernels.UNIFORMS_PER_TICK] = self._u_rng.random(
-                (n, kernels.UNIFORMS_PER_TICK)
-            )
-            self.rand[:, kernels.UNIFORMS_PER_TICK :] = self._n_rng.standard_normal(
-                (n, kernels.NORMALS_PER_TICK)
-            )
-            self.ctl = self._c_rng.random(n)
-            self.t = 0
-
-
-def _start_sim(
-    world: World,
-    faults: Faults | None,
-    noise: bool,
-    start_pose: tuple[float, float, float],
-    streams: _Streams,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    faults = Faults() if faults is None else faults
-    if not isinstance(faults, Faults):
-        raise InputError(f"faults must be a Faults value, got {type(faults).__name__}")
-    field, model = _sim_inputs(world, faults, noise)
-    try:
-        x, y, theta = (float(v) for v in start_pose)
-    except (TypeError, ValueError):
-        raise InputError(f"start pose must be (x, y, theta), got {start_pose!r}") from None
-    if not np.all(np.isfinite([x, y, theta])) or not kernels.ring_clear(field, model, x, y):
-        raise InputError(f"start pose ({x:g}, {y:g}) mm is not a free pose of the map")
-    sim = np.zeros(STATE_SIZE)
-    sim[:3] = x, y, float(kernels.wrap_angle(theta))
-    streams.ensure()
-    kernels.sense(field, model, sim, streams.rand, streams.t)
-    streams.t += 1
-    return field, model, sim
 
 
 def _policy_arrays(
@@ -563,31 +521,60 @@ def _policy_arrays(
 
 @dataclass
 class _Episode:
-    """All arrays of one episode and the calls that advance it."""
+    """The kernel's inputs for one episode and the calls that advance it."""
 
-    args: tuple
-    cs: np.ndarray
-    ts: np.ndarray
-    sim: np.ndarray
-    belief: np.ndarray
-    streams: _Streams
+    sim: SimArrays
+    coder: CoderArgs
+    hand: HandArgs
+    tracker: TrackerArrays
+    particles: ParticleArrays
+    policy: PolicyArrays
+    rl: RLArrays
+    loop: LoopArgs
+    streams: Streams
     rec_int: np.ndarray
     rec_pose: np.ndarray
     start_state: int
     finished: bool = False
     reached: bool = False
 
+    @property
+    def cs(self) -> np.ndarray:
+        """The controller's state (``_C_*`` offsets)."""
+        return self.loop.cs
+
+    @property
+    def ts(self) -> np.ndarray:
+        """The tracker's state (``TS_*`` offsets)."""
+        return self.tracker.ts
+
+    @property
+    def belief(self) -> np.ndarray:
+        """(S,) the belief."""
+        return self.tracker.belief
+
+    @property
+    def state(self) -> np.ndarray:
+        """(STATE_SIZE,) the robot's state."""
+        return self.sim.state
+
     def advance(self, stop_on_event: bool, record: bool) -> int:
         """Runs the kernel until an event (when asked) or the end; returns the status."""
         while True:
             self.streams.ensure()
             s = self.streams
-            t, status = _tick_loop(  # type: ignore[call-arg]
-                *self.args[:3],
+            t, status = _tick_loop(
+                self.sim,
+                self.coder,
+                self.hand,
+                self.tracker,
+                self.particles,
+                self.policy,
+                self.rl,
+                self.loop,
                 s.rand,
                 s.ctl,
                 s.t,
-                *self.args[3:],
                 stop_on_event,
                 record,
                 self.rec_int,
@@ -599,6 +586,148 @@ class _Episode:
                     self.finished = True
                     self.reached = status == _ST_GOAL
                 return status
+
+
+def _coder_args(coder: CoderConfig) -> CoderArgs:
+    return CoderArgs(coder.pair_array(), coder.combine_code, float(coder.threshold))
+
+
+def _hand_args(config: ControllerConfig, use_rl: bool) -> HandArgs:
+    """The hand-coded settings; with the RL low level no quarter turns, and the run-on
+    ticks only with ``config.rl_run_on``."""
+    hand = config.hand
+    run_on = not use_rl or config.rl_run_on
+    return HandArgs(
+        hand.pack(),
+        0 if use_rl else int(hand.turn_ticks),
+        int(hand.turn_overshoot) if run_on else 0,
+        int(hand.forward_overshoot) if run_on else 0,
+    )
+
+
+def _start_belief(
+    config: ControllerConfig, n_s: int, start_state: int, initial_belief: np.ndarray | None
+) -> np.ndarray:
+    """(S,) the belief before the first observation: ``initial_belief`` normalised, or
+    ``config.start_confidence`` on the start pose's true state and the rest spread evenly
+    (uniform when the confidence is 0 or the start is off the state grid)."""
+    if initial_belief is None:
+        c = float(config.start_confidence)
+        if c > 0.0 and 0 <= start_state < n_s:
+            belief = np.full(n_s, (1.0 - c) / (n_s - 1))
+            belief[start_state] = c
+        else:
+            belief = np.full(n_s, 1.0 / n_s)
+        return belief
+    belief = np.array(initial_belief, dtype=float)
+    if belief.shape != (n_s,) or np.any(belief < 0) or not belief.sum() > 0:
+        raise InputError(f"the initial belief must be {n_s} non-negative numbers, sum > 0")
+    belief /= belief.sum()
+    return belief
+
+
+def _tracker_arrays(
+    event_model: EventModel, tracker: TrackerConfig, belief: np.ndarray
+) -> TrackerArrays:
+    hazard, likelihood, events = _event_arrays(event_model, tracker)
+    return TrackerArrays(
+        T=event_model.T,
+        hazard=hazard,
+        hazard_on=np.ones_like(hazard),
+        hazard_off=np.zeros_like(hazard),
+        likelihood=likelihood,
+        expected=event_model.expected,
+        rule=tracker.rule_code,
+        event_mass=float(tracker.event_mass),
+        prune=float(tracker.prune),
+        belief=belief,
+        scratch=np.empty(belief.shape[0]),
+        ts=np.array([-1.0, 0.0, 0.0, 0.0]),
+        events=events,
+    )
+
+
+def _particle_arrays(
+    world: World, config: ControllerConfig, sim: SimArrays, belief: np.ndarray, seed: np.uint64
+) -> ParticleArrays:
+    """The particle tracker's arrays, its particles drawn from ``belief``; with the event
+    tracker, stand-ins of the same types (the kernel is compiled once for both)."""
+    tc = config.tracker
+    if tc.kind == "particles":
+        pm = particle_map(world, config.coder, noise=config.noise)
+        pf = init_particles(pm, belief, tc.particles, int(seed))
+        return ParticleArrays(
+            on=True,
+            pf=pf[0],
+            meta=pf[1],
+            seed=seed,
+            table=pm.table,
+            params=pack_params(pm, tc),
+            field=pm.field,
+            model=pm.model,
+            free=pm.free_xy,
+            scratch=np.zeros_like(pf[0]),
+            stamps=np.zeros(n_bins(pm), dtype=np.int64),
+            every=int(tc.update_ticks),
+        )
+    return ParticleArrays(
+        on=False,
+        pf=np.zeros((1, 4)),
+        meta=np.zeros(5),
+        seed=seed,
+        table=np.zeros((1, 1, 1, 4), dtype=np.uint8),
+        params=np.zeros(PARAM_SIZE),
+        field=sim.field,
+        model=sim.model,
+        free=np.zeros((1, 2)),
+        scratch=np.zeros((1, 4)),
+        stamps=np.zeros(1, dtype=np.int64),
+        every=int(tc.update_ticks),
+    )
+
+
+def _observe_start(
+    tracker: TrackerArrays, particles: ParticleArrays, o0: int, seed: np.uint64
+) -> None:
+    """Multiplies the start pose's observation ``o0`` into the belief (through the particles
+    with the particle tracker) and sets the most-likely state."""
+    if particles.on:
+        p = particles
+        pf_step_nb(
+            p.pf, p.meta, seed, 1, 0, 0, 1, o0, p.table, p.params, p.field, p.model, p.free,
+            p.scratch, p.stamps, tracker.belief,
+        )  # fmt: skip
+    else:
+        observe_nb(tracker.belief, tracker.likelihood, o0, tracker.ts)
+    tracker.ts[TS_MOST_LIKELY] = int(np.argmax(tracker.belief))
+
+
+def _rl_arrays(q_tables: QTables | None, learn: bool) -> RLArrays:
+    """The RL modules' tables and settings (their own ``config``); stand-ins when None."""
+    if q_tables is None:
+        return RLArrays(
+            on=False,
+            q=np.zeros((1, 1, 1)),
+            actions=np.zeros((1, 2), dtype=np.int64),
+            edges=np.zeros(1),
+            alpha=0.0,
+            gamma=0.0,
+            epsilon=0.0,
+            learn=bool(learn),
+            terminal_on_reward=False,
+        )
+    qc = q_tables.config
+    return RLArrays(
+        on=True,
+        q=q_tables.q,
+        actions=qc.action_array(),
+        edges=qc.edge_array(),
+        alpha=float(qc.alpha),
+        gamma=float(qc.gamma),
+        epsilon=float(qc.epsilon),
+        learn=bool(learn),
+        terminal_on_reward=bool(qc.terminal_on_reward),
+    )
 
 
 def _make_episode(
@@ -632,131 +761,41 @@ def _make_episode(
     max_ticks = config.max_ticks if max_ticks is None else int(max_ticks)
     if max_ticks < 1:
         raise InputError(f"max_ticks must be >= 1, got {max_ticks}")
-    streams = _Streams(rng, min(_BLOCK, max_ticks + 1))
-    field, model, sim = _start_sim(world, faults, config.noise, start_pose, streams)
-    coder = config.coder
-    pairs = coder.pair_array()
-    readings = sim[S_READ : S_READ + 8]
-    if initial_belief is None:
-        c = float(config.start_confidence)
-        start_state = int(sim[S_STATE])
-        if c > 0.0 and 0 <= start_state < n_s:
-            belief = np.full(n_s, (1.0 - c) / (n_s - 1))
-            belief[start_state] = c
-        else:
-            belief = np.full(n_s, 1.0 / n_s)
-    else:
-        belief = np.array(initial_belief, dtype=float)
-        if belief.shape != (n_s,) or np.any(belief < 0) or not belief.sum() > 0:
-            raise InputError(f"the initial belief must be {n_s} non-negative numbers, sum > 0")
-        belief /= belief.sum()
-    ts = np.array([-1.0, 0.0, 0.0, 0.0])
-    o0 = encode_nb(readings, pairs, coder.combine_code, coder.threshold)
-    hazard, likelihood, events = _event_arrays(event_model, config.tracker)
-    tc = config.tracker
-    pf_on = tc.kind == "particles"
-    if pf_on:
-        pm = particle_map(world, coder, noise=config.noise)
-        pf_params = pack_params(pm, tc)
-        pf, pf_meta = init_particles(pm, belief, tc.particles, int(streams.pf_seed))
-        pf_scratch = np.zeros_like(pf)
-        pf_stamps = np.zeros(n_bins(pm), dtype=np.int64)
-        pf_step_nb(
-            pf, pf_meta, streams.pf_seed, 1, 0, 0, 1, o0, pm.table, pf_params, pm.field,
-            pm.model, pm.free_xy, pf_scratch, pf_stamps, belief,
-        )  # fmt: skip
-        pf_arrays = (pm.table, pf_params, pm.field, pm.model, pm.free_xy)
-    else:
-        observe_nb(belief, likelihood, o0, ts)
-        pf = pf_scratch = np.zeros((1, 4))
-        pf_stamps = np.zeros(1, dtype=np.int64)
-        pf_meta = np.zeros(5)
-        pf_arrays = (np.zeros((1, 1, 1, 4), dtype=np.uint8), np.zeros(PARAM_SIZE), field, model,
-                     np.zeros((1, 2)))  # fmt: skip
-    ts[TS_MOST_LIKELY] = int(np.argmax(belief))
-    acc = np.empty(alpha_t.shape[1])
-    beh0 = _policy_nb(belief, alpha_t, p_actions, acc)
-    u0 = streams.first
+    streams = Streams(rng, min(BLOCK, max_ticks + 1))
+    sim = SimArrays(*start_sim(world, faults, config.noise, start_pose, streams))
+    start_state = int(sim.state[S_STATE])
+    coder = _coder_args(config.coder)
+    readings = sim.state[S_READ : S_READ + 8]
+    belief = _start_belief(config, n_s, start_state, initial_belief)
+    o0 = encode_nb(readings, coder.pairs, coder.combine, coder.threshold)
+    tracker = _tracker_arrays(event_model, config.tracker, belief)
+    particles = _particle_arrays(world, config, sim, belief, streams.pf_seed)
+    _observe_start(tracker, particles, o0, streams.pf_seed)
+    policy = PolicyArrays(alpha_t, p_actions, np.empty(alpha_t.shape[1]), config.replan == "tick")
+    beh0 = _choose_nb(belief, policy)
+    rl = _rl_arrays(q_tables if use_rl else None, learn)
     cs = np.zeros(_C_SIZE, dtype=np.int64)
     cs[_C_BEH] = beh0
     cs[_C_PO] = o0
-    if use_rl:
-        assert q_tables is not None
-        qc = q_tables.config
-        q = q_tables.q
-        q_actions = qc.action_array()
-        edges = qc.edge_array()
-        q_alpha, q_gamma, q_eps, terminal = qc.alpha, qc.gamma, qc.epsilon, qc.terminal_on_reward
-        cs[_C_QS] = discretise_nb(readings, edges)
-        cs[_C_QA] = choose_nb(q[beh0, cs[_C_QS]], u0, q_eps)
-    else:
-        q = np.zeros((1, 1, 1))
-        q_actions = np.zeros((1, 2), dtype=np.int64)
-        edges = np.zeros(1)
-        q_alpha, q_gamma, q_eps, terminal = 0.0, 0.0, 0.0, False
+    if rl.on:
+        cs[_C_QS] = discretise_nb(readings, rl.edges)
+        cs[_C_QA] = choose_nb(rl.q[beh0, cs[_C_QS]], streams.first, rl.epsilon)
     n_rec = max_ticks if record else 1
-    run_on = not use_rl or config.rl_run_on
-    args = (
-        field,
-        model,
-        sim,
-        pairs,
-        coder.combine_code,
-        float(coder.threshold),
-        config.hand.pack(),
-        0 if use_rl else config.hand.turn_ticks,
-        int(config.hand.turn_overshoot) if run_on else 0,
-        int(config.hand.forward_overshoot) if run_on else 0,
-        event_model.T,
-        hazard,
-        np.ones_like(hazard),
-        np.zeros_like(hazard),
-        likelihood,
-        event_model.expected,
-        config.tracker.rule_code,
-        float(config.tracker.event_mass),
-        float(config.tracker.prune),
-        belief,
-        np.empty(n_s),
-        ts,
-        *events,
-        pf_on,
-        pf,
-        pf_meta,
-        streams.pf_seed,
-        *pf_arrays,
-        pf_scratch,
-        pf_stamps,
-        int(tc.update_ticks),
-        alpha_t,
-        p_actions,
-        acc,
-        use_rl,
-        q,
-        q_actions,
-        edges,
-        float(q_alpha),
-        float(q_gamma),
-        float(q_eps),
-        bool(learn),
-        bool(terminal),
-        cs,
-        int(event_model.goal),
-        max_ticks,
-        config.replan == "tick",
-    )
     return _Episode(
-        args=args,
-        cs=cs,
-        ts=ts,
         sim=sim,
-        belief=belief,
+        coder=coder,
+        hand=_hand_args(config, use_rl),
+        tracker=tracker,
+        particles=particles,
+        policy=policy,
+        rl=rl,
+        loop=LoopArgs(cs, int(event_model.goal), max_ticks),
         streams=streams,
         rec_int=np.zeros((n_rec, 6), dtype=np.int64),
         rec_pose=np.zeros((n_rec, 3)),
-        start_state=int(sim[S_STATE]),
-        reached=int(sim[S_STATE]) == int(event_model.goal),
-        finished=int(sim[S_STATE]) == int(event_model.goal),
+        start_state=start_state,
+        reached=start_state == int(event_model.goal),
+        finished=start_state == int(event_model.goal),
     )
 
 
@@ -820,7 +859,7 @@ def run_episode(
     if not ep.finished:
         ep.advance(False, record)
     n = int(ep.cs[_C_TICKS])
-    final = int(ep.sim[S_STATE])
+    final = int(ep.state[S_STATE])
     rec: dict[str, np.ndarray | None] = {}
     if record:
         r = ep.rec_int[:n]
@@ -890,7 +929,7 @@ def controller_records(
         beh = int(ep.cs[_C_BEH])
         yield ControllerRecord(
             tick=tick,
-            pose=(float(ep.sim[0]), float(ep.sim[1]), float(ep.sim[2])),
+            pose=(float(ep.state[0]), float(ep.state[1]), float(ep.state[2])),
             true_state=int(row[0]),
             most_likely=ml,
             behaviour=beh,
@@ -902,93 +941,3 @@ def controller_records(
             reached_goal=ep.reached,
         )
         last_ml, last_beh = ml, beh
-
-
-def run_behaviour(
-    world: World,
-    faults: Faults | None,
-    behaviour: Behaviour | int,
-    hand_config: HandCodedConfig | None,
-    coder_config: CoderConfig | None,
-    start_pose: tuple[float, float, float],
-    timeout: int,
-    rng: np.random.Generator,
-    *,
-    noise: bool = True,
-) -> BehaviourRun:
-    """Runs one hand-coded behaviour from ``start_pose`` until the true state changes or
-    ``timeout`` ticks (data collection). Random streams as in the module docstring (the
-    controller stream is not used)."""
-    try:
-        b = int(Behaviour(int(behaviour)))
-    except ValueError:
-        raise InputError(f"unknown behaviour {behaviour!r} (expected 0, 1 or 2)") from None
-    if int(timeout) != timeout or timeout < 1:
-        raise InputError(f"timeout must be a positive number of ticks, got {timeout}")
-    hand = HandCodedConfig() if hand_config is None else hand_config
-    coder = CoderConfig() if coder_config is None else coder_config
-    streams = _Streams(rng, min(_BLOCK, int(timeout) + 1))
-    field, model, sim = _start_sim(world, faults, noise, start_pose, streams)
-    start = int(sim[S_STATE])
-    macro = hand.turn_ticks if b != Behaviour.FORWARD else 0
-    rows = max(int(timeout), 1) + max(int(hand.turn_overshoot), int(hand.forward_overshoot))
-    bits_out = np.zeros((rows, N_PSEUDO), dtype=np.uint8)
-    states_out = np.zeros(rows, dtype=np.int64)
-    done = 0
-    changed = False
-    pairs = coder.pair_array()
-    params = hand.pack()
-    limit = max(int(timeout), macro)
-    turned = np.zeros(3, dtype=np.int64)
-    over = int(hand.turn_overshoot) if b != Behaviour.FORWARD else int(hand.forward_overshoot)
-    over = 0 if macro else over
-    while not changed and (done < limit or turned[1] == 1):
-        streams.ensure()
-        streams.t, done, changed = _behaviour_loop(
-            field,
-            model,
-            sim,
-            streams.rand,
-            streams.t,
-            b,
-            params,
-            pairs,
-            coder.combine_code,
-            float(coder.threshold),
-            start,
-            done,
-            int(timeout),
-            macro,
-            over,
-            turned,
-            bits_out,
-            states_out,
-        )
-    if macro:
-        end = int(sim[S_STATE])
-        return BehaviourRun(
-            ticks=done,
-            start_state=start,
-            end_state=end,
-            timed_out=end == start,
-            bits=bits_out[:1].copy(),
-            states=states_out[:1].copy(),
-        )
-    if over and changed:
-        n = done + int(turned[2])
-        return BehaviourRun(
-            ticks=done,
-            start_state=start,
-            end_state=int(states_out[done - 1]),
-            timed_out=False,
-            bits=bits_out[:n].copy(),
-            states=states_out[:n].copy(),
-        )
-    return BehaviourRun(
-        ticks=done,
-        start_state=start,
-        end_state=int(sim[S_STATE]) if changed else start,
-        timed_out=not changed,
-        bits=bits_out[:done].copy(),
-        states=states_out[:done].copy(),
-    )

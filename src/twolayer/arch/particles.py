@@ -64,16 +64,15 @@ from numba import njit
 from twolayer.arch.coder import N_PSEUDO
 from twolayer.arch.config import CoderConfig, TrackerConfig
 from twolayer.sim import World, kernels
-from twolayer.sim.faults import Faults, actuator_table, range_scale, sensor_table
+from twolayer.sim.faults import Faults
 from twolayer.sim.kernels import S_RAW, STATE_SIZE
 from twolayer.sim.robot import (
     IR_MAX,
     IR_NOISE_FLOOR,
     IR_NOISE_RANGE,
-    RING_DIRECTIONS,
     RING_RADIUS_MM,
-    probe_table,
 )
+from twolayer.sim.simulator import robot_model
 
 __all__ = [
     "PARAM_SIZE",
@@ -349,19 +348,9 @@ def particle_map(
     hit = _CACHE.get(key)
     if hit is not None and hit.field.shape == world.grid.shape:
         return hit
-    faults = Faults()
     res_grid = float(world.resolution_mm)
     field = kernels.clearance_field(np.asarray(world.grid), res_grid)
-    model = kernels.pack_model(
-        res_grid,
-        probe_table(range_scale(faults)),
-        RING_DIRECTIONS * RING_RADIUS_MM,
-        sensor_table(faults),
-        actuator_table(faults),
-        noise=False,
-        accel_limit=None,
-        state_grid=world.state_grid,
-    )
+    model = robot_model(res_grid, Faults(), noise=False, state_grid=world.state_grid)
     ny_grid, nx_grid = world.grid.shape
     n_x = math.ceil(nx_grid * res_grid / resolution_mm)
     n_y = math.ceil(ny_grid * res_grid / resolution_mm)

@@ -29,7 +29,15 @@ from twolayer.sim.faults import Faults, actuator_table, range_scale, sensor_tabl
 from twolayer.sim.kernels import S_BUMP, S_READ, S_SPEED, S_STATE, STATE_SIZE
 from twolayer.sim.robot import N_SENSORS, RING_DIRECTIONS, RING_RADIUS_MM, probe_table
 
-__all__ = ["BatchSimulator", "BatchStepResult", "RunResult", "Simulator", "StepResult", "WorldLike"]
+__all__ = [
+    "BatchSimulator",
+    "BatchStepResult",
+    "RunResult",
+    "Simulator",
+    "StepResult",
+    "WorldLike",
+    "robot_model",
+]
 
 
 class WorldLike(Protocol):
@@ -94,6 +102,31 @@ class RunResult(NamedTuple):
     """(K,) int64 true abstract states."""
 
 
+def robot_model(
+    resolution_mm: float,
+    faults: Faults,
+    *,
+    noise: bool,
+    accel_limit: int | None = None,
+    state_grid: tuple[float, float, float, int, int] | None = None,
+) -> np.ndarray:
+    """The kernels' packed model (:func:`twolayer.sim.kernels.pack_model`) of the Khepera
+    robot with ``faults`` in a grid of ``resolution_mm`` cells [mm]: the probe table scaled
+    by the faults' range scaling, the 30 mm collision ring, the faults' sensor and actuator
+    tables; ``accel_limit`` [speed units per tick] (None = none) and ``state_grid`` (x0 [mm],
+    y0 [mm], cell [mm], rows, cols; None = the state is not computed in the kernel)."""
+    return kernels.pack_model(
+        float(resolution_mm),
+        probe_table(range_scale(faults)),
+        RING_DIRECTIONS * RING_RADIUS_MM,
+        sensor_table(faults),
+        actuator_table(faults),
+        noise=noise,
+        accel_limit=accel_limit,
+        state_grid=state_grid,
+    )
+
+
 def _wrap(theta: float) -> float:
     theta = math.remainder(theta, 2.0 * math.pi)  # in [−π, π]
     return math.pi if theta <= -math.pi else theta
@@ -137,12 +170,9 @@ class _Core:
         if known is not None and np.shape(known) != grid.shape:
             known = None
         self._field = kernels.clearance_field(grid, float(world.resolution_mm), known)
-        self._model = kernels.pack_model(
+        self._model = robot_model(
             float(world.resolution_mm),
-            probe_table(range_scale(faults)),
-            RING_DIRECTIONS * RING_RADIUS_MM,
-            sensor_table(faults),
-            actuator_table(faults),
+            faults,
             noise=self.noise,
             accel_limit=self.accel_limit,
             state_grid=state_grid,
