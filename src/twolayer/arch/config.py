@@ -19,11 +19,15 @@ from twolayer.rl.qlearning import QConfig
 
 __all__ = [
     "CoderConfig",
+    "Combine",
     "ControllerConfig",
     "HandCodedConfig",
+    "LowLevel",
     "ObservationRule",
     "QConfig",
+    "Replan",
     "TrackerConfig",
+    "TrackerKind",
 ]
 
 _N_SENSORS = 8
@@ -31,20 +35,64 @@ _SPEED_MAX = 10
 _IR_MAX = 1023.0
 
 
+class Combine(enum.StrEnum):
+    """How the observation coder combines the two readings of a pseudo-sensor."""
+
+    MAX = "max"
+    """The larger reading."""
+    MEAN = "mean"
+    """The mean of the two."""
+
+
+class TrackerKind(enum.StrEnum):
+    """Which belief tracker the controller runs."""
+
+    PARTICLES = "particles"
+    """The map-based particle tracker (:mod:`twolayer.arch.particles`)."""
+    EVENT = "event"
+    """The event-model tracker (:mod:`twolayer.arch.tracker`)."""
+
+
+class Replan(enum.StrEnum):
+    """When the planner picks the behaviour."""
+
+    EVENT = "event"
+    """At the start and whenever the most-likely state changes (the paper's §2: the planner
+    activates a behaviour on entering a state and waits for the state to change)."""
+    TICK = "tick"
+    """On every tick."""
+
+
+class LowLevel(enum.StrEnum):
+    """What carries out the planner's behaviours."""
+
+    HAND = "hand"
+    """The hand-coded behaviours (:mod:`twolayer.arch.behaviours`)."""
+    RL = "rl"
+    """The Q-learning modules (:mod:`twolayer.rl.qlearning`)."""
+
+
+def _as_enum(owner: str, name: str, value: str, kind: type[enum.StrEnum]) -> enum.StrEnum:
+    """``kind(value)``, or an InputError naming ``owner.name`` and the allowed values."""
+    try:
+        return kind(value)
+    except ValueError:
+        allowed = ", ".join(repr(m.value) for m in kind)
+        raise InputError(f"{owner}.{name} must be one of {allowed}, got {value!r}") from None
+
+
 @dataclass(frozen=True)
 class CoderConfig:
-    """The observation coder: 8 IR readings → 4 pseudo-sensors → 4 bits → o ∈ 0..15.
-
-    Attributes:
-        pairs: the IR sensors (0..7) of each pseudo-sensor, in bit order: bit 0 = left,
-            1 = front, 2 = right, 3 = back.
-        combine: how a pair's readings are combined: ``"max"`` or ``"mean"``.
-        threshold: bit = 1 when the combined value ≥ threshold [raw IR units, 0..1023].
-    """
+    """The observation coder: 8 IR readings → 4 pseudo-sensors → 4 bits → o ∈ 0..15."""
 
     pairs: tuple[tuple[int, int], ...] = ((0, 1), (2, 3), (4, 5), (6, 7))
-    combine: str = "max"
+    """The IR sensors (0..7) of each pseudo-sensor, in bit order: bit 0 = left, 1 = front,
+    2 = right, 3 = back (neighbouring sensors look the same way)."""
+    combine: Combine = Combine.MAX
+    """How a pair's readings are combined (:class:`Combine`)."""
     threshold: float = 250.0
+    """A bit is 1 when the combined value is at least this [raw IR units, 0..1023]; a wall
+    about 40 mm ahead of a sensor reaches it."""
 
     def __post_init__(self) -> None:
         try:
@@ -59,8 +107,8 @@ class CoderConfig:
             if not (0 <= a < _N_SENSORS and 0 <= b < _N_SENSORS):
                 raise InputError(f"CoderConfig.pairs: sensor indices must be in 0..7, got {a, b}")
         object.__setattr__(self, "pairs", pairs)
-        if self.combine not in ("max", "mean"):
-            raise InputError(f"CoderConfig.combine must be 'max' or 'mean', got {self.combine!r}")
+        combine = _as_enum("CoderConfig", "combine", self.combine, Combine)
+        object.__setattr__(self, "combine", combine)
         if not (math.isfinite(self.threshold) and 0.0 < self.threshold <= _IR_MAX):
             raise InputError(f"CoderConfig.threshold must be in (0, 1023], got {self.threshold}")
 
@@ -70,8 +118,8 @@ class CoderConfig:
 
     @property
     def combine_code(self) -> int:
-        """0 for ``"max"``, 1 for ``"mean"`` (the compiled coder's argument)."""
-        return 0 if self.combine == "max" else 1
+        """0 for max, 1 for mean (the compiled coder's argument)."""
+        return 0 if self.combine == Combine.MAX else 1
 
 
 @dataclass(frozen=True)
@@ -97,43 +145,41 @@ class HandCodedConfig:
     ``quarter_turns`` (off by default: measured worse, see docs/architecture-2layer.md) a
     turn is a fixed schedule from its activation:
     :attr:`turn_schedule` ticks at ``turn_speed`` then one tick at a smaller speed, so that
-    the nominal rotation (t / 50 rad per tick at ±t, see DESIGN.md §3) is as close to π/2 as
+    the nominal rotation (t / 50 rad per tick at ±t, docs/simulator.md) is as close to π/2 as
     integer speeds allow; the whole turn takes :attr:`turn_ticks` ticks. Without it a turn
     spins at ``turn_speed`` for as long as it is active.
 
-    Attributes:
-        speed: forward wheel command [speed units, 1..10].
-        turn_speed: spin command of the turns [speed units, 1..10].
-        bump_threshold: IR value that triggers the bump reaction [raw units].
-        bump_turn_speed: spin command of the bump reaction [speed units, 0..10; 0 = stop].
-        bump_sensors: the sensors whose readings trigger it.
-        centring: gain of the side-wall centring (0 = off), in [0, 1].
-        align: gain of the steer away from the diagonal sensors' walls (0 = off), in [0, 1].
-        quarter_turns: whether a turn is a fixed quarter turn (above).
-        turn_overshoot: ticks a (not quarter) turn goes on spinning after its state change
-            (0 = none): the planner keeps the turn for these ticks and the tracker expects
-            no further event during them, so that the turn ends away from the ±45° boundary
-            (π/4 past it at ``turn_overshoot`` = 50·(π/4) / ``turn_speed``).
-        forward_overshoot: ticks forward goes on after its state change (0 = none), in the
-            same way: the robot drives on into the new cell (about half a cell at
-            ``forward_overshoot`` = 70 / (speed / 2) with 140 mm cells) before the planner
-            chooses again, instead of turning on the cell's edge.
-        hold: gain of the heading hold by odometry (0 = off), ≥ 0.
-        square: tolerance of squaring up to a wall ahead [raw IR units] (0 = off).
     """
 
     speed: int = 8
+    """Forward wheel command [speed units, 1..10] (5 mm per tick at 10)."""
     turn_speed: int = 4
+    """Spin command of the turns [speed units, 1..10] (t / 50 rad per tick at ±t)."""
     bump_threshold: float = 500.0
+    """IR reading that triggers the bump reaction [raw IR units]."""
     bump_turn_speed: int = 4
+    """Spin command of the bump reaction [speed units, 0..10; 0 = stop]."""
     bump_sensors: tuple[int, ...] = (1, 2, 3, 4)
+    """The sensors (0..7) whose readings trigger it: the diagonal and front ones."""
     centring: float = 0.5
+    """Gain of the side-wall centring, in [0, 1] (0 = off)."""
     align: float = 0.0
+    """Gain of the steer away from the diagonal sensors' walls, in [0, 1] (0 = off)."""
     quarter_turns: bool = False
+    """Whether a turn is a fixed quarter turn (above)."""
     turn_overshoot: int = 10
+    """Ticks a (not quarter) turn goes on spinning after its state change [ticks] (0 =
+    none): the planner keeps the turn for these ticks and the tracker expects no further
+    event during them, so that the turn ends away from the ±45° boundary (π/4 past it at
+    50·(π/4) / ``turn_speed`` ticks)."""
     forward_overshoot: int = 17
+    """Ticks forward goes on after its state change [ticks] (0 = none), in the same way:
+    the robot drives on into the new cell (about half a cell at 70 / (speed / 2) ticks with
+    140 mm cells) before the planner chooses again, instead of turning on the cell's edge."""
     hold: float = 0.0
+    """Gain of the heading hold by odometry, ≥ 0 (0 = off)."""
     square: float = 0.0
+    """Tolerance of squaring up to a wall ahead [raw IR units] (0 = off)."""
 
     def __post_init__(self) -> None:
         for name in ("speed", "turn_speed", "bump_turn_speed"):
@@ -219,62 +265,55 @@ class ObservationRule(enum.StrEnum):
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    """The belief tracker.
+    """The belief tracker: which one, and the settings of each."""
 
-    Attributes:
-        kind: ``"particles"`` (default: the map-based particle tracker of
-            :mod:`twolayer.arch.particles`) or ``"event"`` (the event-model tracker of
-            DESIGN.md §2, :mod:`twolayer.arch.tracker`; the remaining attributes up to
-            ``obs_weight`` are its settings).
-        rule: when the observation likelihood is multiplied in (:class:`ObservationRule`).
-        event_mass: the expected event count that triggers a multiplication under
-            ``"event"`` (> 0).
-        prune: belief entries below this are not propagated by the prediction step (their
-            mass stays where it is; 0 = exact).
-        dwell_scale: factor on the model's dwell times (> 0; default 1). The data collection
-            starts each run at a uniformly random pose inside the state, which suggests 2 (a
-            whole visit from the state's edge lasts about twice a run's remaining time), but
-            in closed-loop episodes the true state changes more often than the model's dwell
-            (see docs), so the default keeps the model's times.
-        obs_mix: the likelihood used is ``(1 − obs_mix)·P(o | s) + obs_mix / 16``, in [0, 1)
-            (0 = the model's; larger values trust single observations less).
-        obs_weight: exponent κ in (0, 1] on that likelihood (a tempered update: with the
-            ``"every"`` rule and κ ≈ 1/dwell a visit counts as about one observation).
-        particles: the particle tracker's largest particle count (the count at the start).
-        particles_min: its smallest count after a resampling.
-        particles_per_bin: particles kept per occupied pose bin (20 mm × 20 mm × 30°).
-        inject: particles drawn afresh at random free poses at every resampling (≥ 0).
-        bit_floor: the per-bit observation probabilities are clipped to
-            ``[bit_floor, 1 − bit_floor]``, in (0, 0.5).
-        turn_noise, move_noise: relative noise (half-width) of the particles' half-turns
-            and moves.
-        heading_jitter: additive heading noise (half-width) per half-turn [rad].
-        update_ticks: the particle tracker updates when the observation or the wheel
-            command changes and at least every this many ticks (≥ 1; 1 = every tick).
-    """
-
-    kind: str = "particles"
+    kind: TrackerKind = TrackerKind.PARTICLES
+    """Which tracker (:class:`TrackerKind`); the fields from ``rule`` to ``obs_weight`` are
+    the event tracker's settings, those from ``particles`` on the particle tracker's."""
     rule: ObservationRule = ObservationRule.CHANGE
+    """When the event tracker multiplies in the observation likelihood."""
     event_mass: float = 1.0
+    """The expected event count that triggers a multiplication under the ``event`` rule
+    [events] (> 0)."""
     prune: float = 0.0
+    """Belief entries below this are not propagated by the prediction step (their mass stays
+    where it is; 0 = exact) [probability]."""
     dwell_scale: float = 1.0
+    """Factor on the model's dwell times (> 0). The data collection starts each run at a
+    uniformly random pose inside the state, which suggests 2 (a whole visit from the
+    state's edge lasts about twice a run's remaining time), but in closed-loop episodes the
+    true state changes more often than the model's dwell (see docs), so the default keeps
+    the model's times."""
     obs_mix: float = 0.0
+    """The likelihood used is ``(1 − obs_mix)·P(o | s) + obs_mix / 16``, in [0, 1) (0 = the
+    model's; larger values trust single observations less)."""
     obs_weight: float = 1.0
+    """Exponent κ in (0, 1] on that likelihood (a tempered update: with the ``every`` rule
+    and κ ≈ 1/dwell a visit counts as about one observation)."""
     particles: int = 1024
+    """The particle tracker's largest particle count, the count at the start [particles]."""
     particles_min: int = 128
+    """Its smallest count after a resampling [particles]."""
     particles_per_bin: int = 8
+    """Particles kept per occupied pose bin (20 mm × 20 mm × 30°) [particles]."""
     inject: int = 2
+    """Particles drawn afresh at random free poses at every resampling [particles] (≥ 0)."""
     bit_floor: float = 0.35
+    """The per-bit observation probabilities are clipped to ``[bit_floor, 1 − bit_floor]``,
+    in (0, 0.5) [probability]."""
     turn_noise: float = 0.1
+    """Relative noise (half-width) of the particles' half-turns, in [0, 1)."""
     move_noise: float = 0.2
+    """Relative noise (half-width) of the particles' moves, in [0, 1)."""
     heading_jitter: float = 0.005
+    """Additive heading noise (half-width) per half-turn [rad]."""
     update_ticks: int = 4
+    """The particle tracker updates when the observation or the wheel command changes and at
+    least every this many ticks [ticks] (≥ 1; 1 = every tick)."""
 
     def __post_init__(self) -> None:
-        if self.kind not in ("particles", "event"):
-            raise InputError(
-                f"TrackerConfig.kind must be 'particles' or 'event', got {self.kind!r}"
-            )
+        kind = _as_enum("TrackerConfig", "kind", self.kind, TrackerKind)
+        object.__setattr__(self, "kind", kind)
         if not 1 <= int(self.particles_min) <= int(self.particles):
             raise InputError(
                 "TrackerConfig needs 1 <= particles_min <= particles, got "
@@ -292,13 +331,8 @@ class TrackerConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and 0.0 <= v < 1.0):
                 raise InputError(f"TrackerConfig.{name} must be in [0, 1), got {v}")
-        try:
-            object.__setattr__(self, "rule", ObservationRule(self.rule))
-        except ValueError:
-            raise InputError(
-                f"TrackerConfig.rule must be one of "
-                f"{', '.join(r.value for r in ObservationRule)}, got {self.rule!r}"
-            ) from None
+        rule = _as_enum("TrackerConfig", "rule", self.rule, ObservationRule)
+        object.__setattr__(self, "rule", rule)
         if not (math.isfinite(self.event_mass) and self.event_mass > 0):
             raise InputError(f"TrackerConfig.event_mass must be > 0, got {self.event_mass}")
         if not 0.0 <= self.prune < 1.0:
@@ -318,51 +352,40 @@ class TrackerConfig:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Everything the controller loop is configured with, in one value.
-
-    Attributes:
-        coder, hand, tracker, q: the parts' configurations.
-        noise: whether the simulator's motor and IR noise is on.
-        max_ticks: ticks of one episode attempt before it counts as a failure.
-        replan: when the planner picks the behaviour: ``"event"`` (at the start and whenever
-            the most-likely state changes, as in the paper's §2: the planner activates a
-            behaviour on entering a state and waits for the state to change) or ``"tick"``
-            (every tick).
-        start_confidence: the tracker's start belief when none is given: this mass on the
-            true state of the start pose, the rest spread evenly (the experimenter places
-            the robot in a known state, as the data collection does); 0 = uniform, in [0, 1).
-        rl_run_on: whether the planner also keeps an RL module active for the hand-coded
-            configuration's ``turn_overshoot`` / ``forward_overshoot`` ticks after the
-            most-likely state changed before it chooses again (the hand-coded behaviours
-            always run on).
-    """
+    """Everything the controller loop is configured with, in one value."""
 
     coder: CoderConfig = field(default_factory=CoderConfig)
+    """The observation coder."""
     hand: HandCodedConfig = field(default_factory=HandCodedConfig)
+    """The hand-coded behaviours (and the run-on ticks after a state change)."""
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    """The belief tracker."""
     q: QConfig = field(default_factory=QConfig)
+    """The RL modules' learner (the tables' own configuration is what the loop uses)."""
     noise: bool = True
+    """Whether the simulator's motor and IR noise is on."""
     max_ticks: int = 5000
-    replan: str = "event"
+    """Ticks of one episode attempt before it counts as a failure [ticks] (the paper's 5000)."""
+    replan: Replan = Replan.EVENT
+    """When the planner picks the behaviour (:class:`Replan`)."""
     start_confidence: float = 0.9
+    """The tracker's start belief when none is given: this mass on the true state of the
+    start pose, the rest spread evenly (the experimenter places the robot in a known state,
+    as the data collection does); 0 = uniform, in [0, 1) [probability]."""
     rl_run_on: bool = True
+    """Whether the planner also keeps an RL module active for the hand-coded configuration's
+    ``turn_overshoot`` / ``forward_overshoot`` ticks after the most-likely state changed
+    before it chooses again (the hand-coded behaviours always run on)."""
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.start_confidence < 1.0:
             raise InputError(
                 f"ControllerConfig.start_confidence must be in [0, 1), got {self.start_confidence}"
             )
-        if self.replan not in ("event", "tick"):
-            raise InputError(
-                f"ControllerConfig.replan must be 'event' or 'tick', got {self.replan!r}"
-            )
+        replan = _as_enum("ControllerConfig", "replan", self.replan, Replan)
+        object.__setattr__(self, "replan", replan)
         if int(self.max_ticks) != self.max_ticks or self.max_ticks < 1:
             raise InputError(f"ControllerConfig.max_ticks must be >= 1, got {self.max_ticks}")
-
-    @classmethod
-    def default(cls) -> ControllerConfig:
-        """The configuration used on the default (office) map."""
-        return cls()
 
     @classmethod
     def quick(cls) -> ControllerConfig:

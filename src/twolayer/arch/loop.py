@@ -47,7 +47,14 @@ from numba import njit
 
 from twolayer.arch.behaviours import Behaviour, hand_command_nb, next_turned_nb
 from twolayer.arch.coder import encode_nb
-from twolayer.arch.config import CoderConfig, ControllerConfig, TrackerConfig
+from twolayer.arch.config import (
+    CoderConfig,
+    ControllerConfig,
+    LowLevel,
+    Replan,
+    TrackerConfig,
+    TrackerKind,
+)
 from twolayer.arch.particles import (
     PARAM_SIZE,
     init_particles,
@@ -653,7 +660,7 @@ def _particle_arrays(
     """The particle tracker's arrays, its particles drawn from ``belief``; with the event
     tracker, stand-ins of the same types (the kernel is compiled once for both)."""
     tc = config.tracker
-    if tc.kind == "particles":
+    if tc.kind == TrackerKind.PARTICLES:
         pm = particle_map(world, config.coder, noise=config.noise)
         pf = init_particles(pm, belief, tc.particles, int(seed))
         return ParticleArrays(
@@ -747,9 +754,10 @@ def _make_episode(
     initial_belief: np.ndarray | None,
 ) -> _Episode:
     config = ControllerConfig() if config is None else config
-    if low_level not in ("hand", "rl"):
-        raise InputError(f"low_level must be 'hand' or 'rl', got {low_level!r}")
-    use_rl = low_level == "rl"
+    try:
+        use_rl = LowLevel(low_level) == LowLevel.RL
+    except ValueError:
+        raise InputError(f"low_level must be 'hand' or 'rl', got {low_level!r}") from None
     if use_rl and q_tables is None:
         raise InputError("the RL low level needs Q-tables")
     n_s = event_model.n_states
@@ -771,7 +779,9 @@ def _make_episode(
     tracker = _tracker_arrays(event_model, config.tracker, belief)
     particles = _particle_arrays(world, config, sim, belief, streams.pf_seed)
     _observe_start(tracker, particles, o0, streams.pf_seed)
-    policy = PolicyArrays(alpha_t, p_actions, np.empty(alpha_t.shape[1]), config.replan == "tick")
+    policy = PolicyArrays(
+        alpha_t, p_actions, np.empty(alpha_t.shape[1]), config.replan == Replan.TICK
+    )
     beh0 = _choose_nb(belief, policy)
     rl = _rl_arrays(q_tables if use_rl else None, learn)
     cs = np.zeros(_C_SIZE, dtype=np.int64)
@@ -825,17 +835,19 @@ def run_episode(
         event_model: the tracker's model (its ``goal`` ends the episode).
         policy_vectors: (K, S) alpha vectors of the planner's policy.
         policy_actions: (K,) the behaviour (0 forward, 1 left, 2 right) of each vector.
-        low_level: ``"hand"`` (hand-coded behaviours) or ``"rl"`` (the Q-learning modules).
+        low_level: :class:`~twolayer.arch.config.LowLevel` (``"hand"``: the hand-coded
+            behaviours, ``"rl"``: the Q-learning modules).
         q_tables: the modules' tables (RL only); updated in place when ``learn``. Their own
             ``config`` (actions, bins, α, γ, ε) is used.
         config: coder, hand-coded, tracker and noise settings (default
-            :meth:`ControllerConfig.default`).
+            ``ControllerConfig()``).
         start_pose: (x [mm], y [mm], theta [rad]).
         rng: the source of all randomness (module docstring).
         learn: whether the RL modules learn.
         record: whether to return the per-tick arrays.
         initial_belief: (S,) the tracker's start belief before the first observation
-            (default uniform).
+            (default: ``config.start_confidence`` on the start pose's true state, the rest
+            spread evenly).
 
     Raises:
         InputError: inconsistent inputs (shapes, a pose in an obstacle, an unknown low level).

@@ -167,7 +167,7 @@ class PipelineConfig:
     plan: PlanConfig = field(default_factory=PlanConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
-    controller: ControllerConfig = field(default_factory=ControllerConfig.default)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
 
     @classmethod
     def default(cls, map: str = "default", seed: int = 0) -> PipelineConfig:
@@ -323,7 +323,7 @@ def controller_config(base: ControllerConfig, coder: dict[str, Any]) -> Controll
     try:
         c = CoderConfig(
             pairs=tuple(tuple(p) for p in coder["pairs"]),
-            combine=str(coder["combine"]),
+            combine=coder["combine"],
             threshold=float(coder["threshold"]),
         )
     except (KeyError, TypeError) as exc:

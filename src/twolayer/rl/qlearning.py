@@ -46,33 +46,29 @@ _SPEED_MAX = 10
 
 @dataclass(frozen=True)
 class QConfig:
-    """The learner's configuration.
-
-    Attributes:
-        actions: the shared action set, (left, right) wheel commands [speed units, −10..10].
-        alpha: learning rate in (0, 1].
-        gamma: discount per tick in [0, 1].
-        epsilon: exploration probability in [0, 1].
-        bins: ascending edges of the per-sensor levels [raw IR units] (see
-            :mod:`twolayer.rl.discretise`); ``(len(bins) + 1) ** 8`` table rows.
-        q_init: initial value of every entry.
-        prior_actions: per module (forward, left, right), the index of an action that starts
-            with ``q_init + prior_bonus`` (the greedy choice of an untrained module), or −1
-            for none.
-        prior_bonus: that head start (≥ 0).
-        terminal_on_reward: whether a non-zero reward ends the module's episode (no
-            bootstrap on that update).
-    """
+    """The learner's configuration."""
 
     actions: tuple[tuple[int, int], ...] = ((8, 8), (5, 8), (8, 5), (-4, 4), (4, -4))
+    """The shared action set: (left, right) wheel commands [speed units, −10..10]: forward,
+    two gentle curves and two spins."""
     alpha: float = 0.05
+    """Learning rate, in (0, 1]."""
     gamma: float = 0.99
+    """Discount per tick, in [0, 1]."""
     epsilon: float = 0.05
+    """Exploration probability of the ε-greedy choice, in [0, 1]."""
     bins: tuple[float, ...] = (150.0, 600.0)
+    """Ascending edges of the per-sensor levels [raw IR units] (see
+    :mod:`twolayer.rl.discretise`); ``(len(bins) + 1) ** 8`` table rows."""
     q_init: float = 0.0
+    """Initial value of every entry [reward units]."""
     prior_actions: tuple[int, int, int] = (0, 3, 4)
+    """Per module (forward, left, right), the index of an action that starts with
+    ``q_init + prior_bonus`` (the greedy choice of an untrained module), or −1 for none."""
     prior_bonus: float = 0.01
+    """That head start [reward units] (≥ 0)."""
     terminal_on_reward: bool = True
+    """Whether a non-zero reward ends the module's episode (no bootstrap on that update)."""
 
     def __post_init__(self) -> None:
         acts = tuple((int(a), int(b)) for a, b in self.actions)
@@ -128,16 +124,13 @@ class QConfig:
 
 @dataclass(eq=False)
 class QTables:
-    """The three modules' Q-tables, updated in place by the controller loop.
-
-    Attributes:
-        q: float64, C-contiguous, shape (3, n_rows, n_actions) [module, IR state, action];
-            module 0 = forward, 1 = turn left, 2 = turn right.
-        config: the configuration the tables belong to.
-    """
+    """The three modules' Q-tables, updated in place by the controller loop."""
 
     q: np.ndarray
+    """float64, C-contiguous, (3, n_rows, n_actions) [module, IR state, action]: module 0 =
+    forward, 1 = turn left, 2 = turn right [reward units]."""
     config: QConfig = field(default_factory=QConfig)
+    """The configuration the tables belong to."""
 
     def __post_init__(self) -> None:
         shape = (N_MODULES, self.config.n_rows, self.config.n_actions)
