@@ -13,6 +13,8 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
+from twolayer.sim import _kernel_cache as _kernel_cache  # before any kernel is defined
+
 if TYPE_CHECKING:
     from twolayer.arch.behaviour_run import BehaviourRun, run_behaviour
     from twolayer.arch.behaviours import Behaviour, hand_command

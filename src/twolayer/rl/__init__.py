@@ -5,6 +5,9 @@ update, compiled and as a NumPy reference); :mod:`twolayer.rl.discretise` maps t
 readings to a table row.
 """
 
+from twolayer.sim import _kernel_cache as _kernel_cache  # before any kernel is defined
+
+# isort: split
 from twolayer.rl.discretise import discretise, discretise_nb, n_rows
 from twolayer.rl.qlearning import (
     N_MODULES,

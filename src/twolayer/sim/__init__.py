@@ -14,6 +14,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
+from twolayer.sim import _kernel_cache as _kernel_cache  # first: guards the kernel caches
 from twolayer.sim.maps import (
     PRESETS,
     Circle,

@@ -43,10 +43,10 @@ Sensing a batch's robots together with the robot index innermost (structure of a
 probes of all robots branch-free, or compacted to the probes that can still hit) and a
 branch-free test of all ring points were measured slower than these per-robot loops with
 their clearance skips (docs/simulator.md, Speed). Compiled code elsewhere that calls these
-kernels (:mod:`twolayer.arch`) has them inlined into its own numba cache, which is rebuilt
-only when its own file changes: after a change here delete ``src/twolayer/*/__pycache__/
-*.nbi`` and ``*.nbc``. For the same reason :func:`pack_model` only ever appends to the
-model layout.
+kernels (:mod:`twolayer.arch`) has them inlined into its own numba cache; the cache of every
+kernel of ``sim``, ``arch`` and ``rl`` is keyed on all their kernel sources
+(:mod:`twolayer.sim._kernel_cache`), so a change here recompiles those callers too.
+:func:`pack_model` only ever appends to the model layout.
 
 Random-stream layout. Each robot-tick consumes one row of ``rand``: :data:`UNIFORMS_PER_TICK`
 U[0, 1) draws followed by :data:`NORMALS_PER_TICK` standard normals (:data:`RAND_PER_TICK`
