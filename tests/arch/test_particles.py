@@ -175,3 +175,57 @@ def test_bad_tracker_settings_are_input_errors() -> None:
         TrackerConfig(bit_floor=0.5)
     with pytest.raises(InputError, match="move_noise"):
         TrackerConfig(move_noise=math.inf)
+
+
+def test_the_compiled_collision_rule_equals_the_numpy_reference(pm) -> None:
+    rng = np.random.default_rng(11)
+    free = pm.free_xy
+    checked = blocked = 0
+    for _ in range(3000):
+        x, y = free[int(rng.integers(len(free)))] + rng.uniform(-10.0, 10.0, 2)
+        if P.kernels.field_at(pm.field, pm.model[0], x, y) < 0.0:
+            continue
+        d = rng.uniform(2.0, 12.0)
+        heading = rng.uniform(-math.pi, math.pi)
+        dx, dy = d * math.cos(heading), d * math.sin(heading)
+        new_theta = heading + rng.uniform(-0.3, 0.3)
+        got = P._collide(pm.field, pm.model, x, y, dx, dy, new_theta)
+        want = P._collide_reference(pm.field, pm.model, x, y, dx, dy, new_theta)
+        assert got[2] == want[2]
+        assert got[0] == pytest.approx(want[0], abs=1e-9)
+        assert got[1] == pytest.approx(want[1], abs=1e-9)
+        checked += 1
+        blocked += (got[0], got[1]) != (x + dx, y + dy)
+    # the sample covers free moves, end hits and slides
+    assert checked > 2000 and blocked > 100
+
+
+def test_particles_follow_a_robot_that_drives_into_walls_and_slides_along_them(
+    world, pm
+) -> None:
+    rng = np.random.default_rng(8)
+    actions = ((8, 8), (5, 8), (8, 5), (-4, 4), (4, -4))
+    params = P.pack_params(pm, TRACKER)
+    hits = ticks = 0
+    for start in (5, 22, 41, 58):
+        sim = Simulator(world, rng=rng)
+        pose = world.sample_pose(start, rng)
+        sim.reset(pose)
+        b = np.full(world.n_states, 0.01 / (world.n_states - 1))
+        b[world.state_of(*pose)] = 0.99
+        pf, meta = P.init_particles(pm, b, TRACKER.particles, seed=start)
+        scratch = np.zeros_like(pf)
+        stamps = np.zeros(P.n_bins(pm), dtype=np.int64)
+        belief = np.zeros(world.n_states)
+        for t in range(500):
+            if t % 12 == 0:  # no wall avoidance: a new random command every 12 ticks
+                left, right = actions[int(rng.integers(len(actions)))]
+            sim.step(left, right)
+            o = encode(sim.readings(), CODER)
+            P.pf_step_nb(
+                pf, meta, np.uint64(start), t + 2, left, right, 1, o, pm.table, params,
+                pm.field, pm.model, pm.free_xy, scratch, stamps, belief,
+            )  # fmt: skip
+            hits += int(np.argmax(belief)) == world.state_of(*sim.pose)
+            ticks += 1
+    assert hits / ticks >= 0.75

@@ -218,6 +218,42 @@ def _trig_index(theta: float) -> int:
     return int((theta + math.pi) * (_TRIG_N / (2.0 * math.pi)) + 0.5) & (_TRIG_N - 1)
 
 
+@njit(cache=True, inline="always")
+def _collide(
+    field: np.ndarray,
+    model: np.ndarray,
+    x: float,
+    y: float,
+    dx: float,
+    dy: float,
+    new_theta: float,
+) -> tuple[float, float, bool]:
+    """The simulator's collision rule for a particle at (x, y) [mm] moving by (dx, dy) [mm]
+    to the heading ``new_theta`` [rad]: returns (x, y, whether the old heading is kept).
+    A move whose ring hits nothing is made; a hit in the front or back sector keeps the old
+    pose (heading included); a side hit keeps the new heading and slides: only the part of
+    the move perpendicular to the mean direction of the hits is made, when that is clear.
+    """
+    n_hits, end_hit, sx, sy = kernels.ring_hits(
+        field, model, x + dx, y + dy, math.cos(new_theta), math.sin(new_theta)
+    )
+    if n_hits == 0:
+        return x + dx, y + dy, False
+    if end_hit:
+        return x, y, True
+    norm = math.hypot(sx, sy)
+    if norm > 0.0:
+        nx = sx / norm
+        ny = sy / norm
+        into = dx * nx + dy * ny
+        if into > 0.0:
+            tx = dx - into * nx
+            ty = dy - into * ny
+            if kernels.ring_clear(field, model, x + tx, y + ty):
+                return x + tx, y + ty, False
+    return x, y, False
+
+
 @dataclass(frozen=True, eq=False)
 class ParticleMap:
     """What the particle tracker knows of a map and a coder.
@@ -605,14 +641,23 @@ def pf_step_nb(
         half = fm * (half0 * (1.0 + turn_noise * (2.0 * u0 - 1.0)) + jitter * (2.0 * u2 - 1.0))
         theta = pf[i, 2] + half
         d = move0 * (1.0 + move_noise * (2.0 * u1 - 1.0)) * chord
+        new_theta = kernels.wrap_angle(theta + half)
         if d != 0.0:
             k = _trig_index(theta)
-            x = pf[i, 0] + d * _COS[k]
-            y = pf[i, 1] + d * _SIN[k]
-            if kernels.field_at(field, finv, x, y) >= ring:
+            dx = d * _COS[k]
+            dy = d * _SIN[k]
+            x0 = pf[i, 0]
+            y0 = pf[i, 1]
+            if kernels.field_at(field, finv, x0 + dx, y0 + dy) >= ring:
+                pf[i, 0] = x0 + dx
+                pf[i, 1] = y0 + dy
+            else:
+                x, y, keep = _collide(field, model, x0, y0, dx, dy, new_theta)
                 pf[i, 0] = x
                 pf[i, 1] = y
-        theta = kernels.wrap_angle(theta + half)
+                if keep:
+                    new_theta = pf[i, 2]
+        theta = new_theta
         pf[i, 2] = theta
         if o >= 0:
             px = pf[i, 0]
@@ -706,6 +751,48 @@ def pf_step_nb(
             meta[_M_FAST] = slow  # the fresh particles answer this drop once
 
 
+def _collide_reference(
+    field: np.ndarray,
+    model: np.ndarray,
+    x: float,
+    y: float,
+    dx: float,
+    dy: float,
+    new_theta: float,
+) -> tuple[float, float, bool]:
+    """NumPy reference of :func:`_collide`: the ring's hits tested point by point."""
+    ring = kernels.unpack_model(model).ring
+    hx, hy = x + dx, y + dy
+    c, s = math.cos(new_theta), math.sin(new_theta)
+    hits = [
+        (ox, oy)
+        for ox, oy in ring
+        if kernels.field_at(field, model[0], hx + ox, hy + oy) < 0.0
+    ]
+    if not hits:
+        return hx, hy, False
+    cos_sector = kernels.COS_SECTOR
+    for ox, oy in hits:
+        dot = (ox * c + oy * s) / math.hypot(ox, oy)
+        if dot >= cos_sector or dot <= -cos_sector:
+            return x, y, True
+    sx = sum(h[0] for h in hits)
+    sy = sum(h[1] for h in hits)
+    norm = math.hypot(sx, sy)
+    if norm > 0.0:
+        nx, ny = sx / norm, sy / norm
+        into = dx * nx + dy * ny
+        if into > 0.0:
+            tx, ty = dx - into * nx, dy - into * ny
+            free = all(
+                kernels.field_at(field, model[0], x + tx + ox, y + ty + oy) >= 0.0
+                for ox, oy in ring
+            )
+            if free:
+                return x + tx, y + ty, False
+    return x, y, False
+
+
 def pf_step_reference(
     pf: np.ndarray,
     meta: np.ndarray,
@@ -738,19 +825,21 @@ def pf_step_reference(
     k = ((theta + math.pi) * (_TRIG_N / (2.0 * math.pi)) + 0.5).astype(np.int64) & (_TRIG_N - 1)
     cos = _COS[k]
     sin = _SIN[k]
-    x = live[:, 0] + d * cos
-    y = live[:, 1] + d * sin
     finv = params[_P_FIELD_INV_RES]
-    ok = np.array(
-        [
-            dd != 0.0 and kernels.field_at(pm.field, finv, xx, yy) >= params[_P_RING]
-            for dd, xx, yy in zip(d, x, y, strict=True)
-        ],
-        dtype=bool,
-    )
-    live[:, 0] = np.where(ok, x, live[:, 0])
-    live[:, 1] = np.where(ok, y, live[:, 1])
-    live[:, 2] = np.array([kernels.wrap_angle(v) for v in theta + half])
+    new_theta = np.array([kernels.wrap_angle(v) for v in theta + half])
+    for i in range(n):
+        if d[i] == 0.0:
+            continue
+        dx, dy = d[i] * cos[i], d[i] * sin[i]
+        x0, y0 = live[i, 0], live[i, 1]
+        if kernels.field_at(pm.field, finv, x0 + dx, y0 + dy) >= params[_P_RING]:
+            live[i, 0], live[i, 1] = x0 + dx, y0 + dy
+            continue
+        x, y, keep = _collide_reference(pm.field, pm.model, x0, y0, dx, dy, new_theta[i])
+        live[i, 0], live[i, 1] = x, y
+        if keep:
+            new_theta[i] = live[i, 2]
+    live[:, 2] = new_theta
     if o < 0:
         pf[:n] = live
         return pf, meta, np.empty(0)
