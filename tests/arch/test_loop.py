@@ -15,7 +15,8 @@ from twolayer.arch.streams import Streams, sim_inputs
 from twolayer.arch.tracker import TS_MOST_LIKELY, EventModel, reward_of, tracker_step
 from twolayer.pomdp import POMDP
 from twolayer.pomdp.solvers import make_solver
-from twolayer.rl import QConfig, QTables, choose, discretise, q_update
+from twolayer.rl import QConfig, QTables, choose, discretise
+from twolayer.rl.qlearning import q_trace_update
 from twolayer.sim import kernels, load_map
 
 CONFIG = ControllerConfig()
@@ -106,6 +107,7 @@ def _reference_episode(world, event_model, vectors, actions, tables, config, pos
         qs = discretise(readings, qc.bins)
         qa = choose(tables.q[beh, qs], streams.first, qc.epsilon)
     out = []
+    trace: list[list[float]] = []
     hand = config.hand
     over = 0
     runs_on = tables is None or config.rl_run_on
@@ -135,6 +137,8 @@ def _reference_episode(world, event_model, vectors, actions, tables, config, pos
                 pend = 0
             po = o
             new_ml = int(np.argmax(b))
+            if b[new_ml] < b[old_ml] + tcfg.switch_margin:
+                new_ml = old_ml
             ts[TS_MOST_LIKELY] = new_ml
             reward = reward_of(event_model.expected, beh, old_ml, new_ml)
         else:
@@ -152,7 +156,13 @@ def _reference_episode(world, event_model, vectors, actions, tables, config, pos
         new_beh = int(actions[np.argmax(b @ alpha_t)]) if replan else beh
         if tables is not None:
             sn = discretise(readings, qc.bins)
-            q_update(tables.q[beh], qs, qa, reward, sn, qc.alpha, qc.gamma, reward != 0)
+            r = float(reward) if reward != 0 else -qc.step_cost
+            q_trace_update(
+                tables.q[beh], qs, qa, r, sn, qc.alpha, qc.gamma, qc.trace_decay, reward != 0,
+                trace,
+            )  # fmt: skip
+            if new_beh != beh:
+                trace.clear()
             qs, qa = sn, choose(tables.q[new_beh, sn], streams.ctl[streams.t], qc.epsilon)
         out.append((int(sim[kernels.S_STATE]), int(ts[TS_MOST_LIKELY]), beh, reward, o, qa_used))
         beh = new_beh
@@ -169,22 +179,26 @@ def kernels_faults():
 
 
 @pytest.mark.parametrize(
-    ("low_level", "replan", "tracker"),
+    ("low_level", "replan", "tracker", "learner"),
     [
-        ("hand", "event", "event"),
-        ("rl", "event", "event"),
-        ("hand", "tick", "event"),
-        ("rl", "tick", "event"),
-        ("hand", "event", "particles"),
-        ("rl", "event", "particles"),
+        ("hand", "event", "event", "one-step"),
+        ("rl", "event", "event", "one-step"),
+        ("hand", "tick", "event", "one-step"),
+        ("rl", "tick", "event", "one-step"),
+        ("hand", "event", "particles", "one-step"),
+        ("rl", "event", "particles", "one-step"),
+        ("rl", "event", "particles", "traces"),
+        ("hand", "event", "particles", "traces"),
     ],
 )
 def test_compiled_loop_equals_the_python_reference(
-    world, event_model, policy, low_level, replan, tracker
+    world, event_model, policy, low_level, replan, tracker, learner
 ) -> None:
+    # "traces": eligibility traces, a step cost and the most-likely state's hysteresis
+    traces = learner == "traces"
     config = ControllerConfig(
         replan=replan,
-        tracker=TrackerConfig(kind=tracker),
+        tracker=TrackerConfig(kind=tracker, switch_margin=0.1 if traces else 0.0),
         start_confidence=0.0 if tracker == "event" else 0.9,
     )
     vectors, actions = policy
@@ -192,7 +206,8 @@ def test_compiled_loop_equals_the_python_reference(
     # another order may split a tie the other way)
     vectors = vectors + 1e-3 * np.arange(len(vectors))[:, None]
     pose = world.sample_pose(37, np.random.default_rng(0))
-    tables = QTables.initial(QConfig(epsilon=0.2)) if low_level == "rl" else None
+    qc = QConfig(epsilon=0.2, trace_decay=0.9, step_cost=0.01) if traces else QConfig(epsilon=0.2)
+    tables = QTables.initial(qc) if low_level == "rl" else None
     ref_tables = tables.copy() if tables is not None else None
     n = 400
     got = run_episode(
@@ -218,7 +233,7 @@ def test_compiled_loop_equals_the_python_reference(
     assert got.hits == int(np.sum(want[:, 0] == want[:, 1]))
     if tables is not None:
         assert np.allclose(tables.q, ref_tables.q)
-        assert not np.array_equal(tables.q, QTables.initial(QConfig(epsilon=0.2)).q)
+        assert not np.array_equal(tables.q, QTables.initial(qc).q)
 
 
 def test_same_seed_gives_the_same_episode_and_another_seed_another(world, event_model, policy):

@@ -110,6 +110,8 @@ def test_loading_a_file_that_is_not_a_table_archive_names_the_file(tmp_path) -> 
         {"actions": ()},
         {"bins": (5.0, 5.0)},
         {"prior_actions": (0, 9, 0)},
+        {"trace_decay": 1.0},
+        {"step_cost": -0.1},
     ],
 )
 def test_bad_configuration_is_an_input_error(kwargs) -> None:
@@ -120,3 +122,72 @@ def test_bad_configuration_is_an_input_error(kwargs) -> None:
 def test_tables_of_the_wrong_shape_are_rejected() -> None:
     with pytest.raises(InputError, match="shape"):
         QTables(np.zeros((3, 2, 2)), QConfig())
+
+
+def _trace_arrays() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    from twolayer.rl.qlearning import TRACE_SIZE
+
+    z = np.zeros(TRACE_SIZE, dtype=np.int64)
+    return z.copy(), z.copy(), np.zeros(TRACE_SIZE), np.zeros(1, dtype=np.int64)
+
+
+def test_trace_update_without_decay_is_the_one_step_update() -> None:
+    from twolayer.rl.qlearning import q_trace_update_nb
+
+    rng = np.random.default_rng(3)
+    a_tab = rng.normal(size=(30, 5))
+    b_tab = a_tab.copy()
+    tr = _trace_arrays()
+    for _ in range(500):
+        s, a, sn = int(rng.integers(30)), int(rng.integers(5)), int(rng.integers(30))
+        r = float(rng.choice([-1.0, 0.0, 1.0]))
+        terminal = r != 0.0
+        q_update_nb(a_tab, s, a, r, sn, 0.1, 0.9, terminal)
+        q_trace_update_nb(b_tab, s, a, r, sn, 0.1, 0.9, 0.0, terminal, *tr)
+        assert tr[3][0] == 0
+    assert np.array_equal(a_tab, b_tab)
+
+
+def test_compiled_trace_update_equals_the_numpy_reference() -> None:
+    from twolayer.rl.qlearning import q_trace_update, q_trace_update_nb
+
+    rng = np.random.default_rng(4)
+    got = rng.normal(size=(12, 4))
+    want = got.copy()
+    tr = _trace_arrays()
+    trace: list[list[float]] = []
+    for _ in range(3000):
+        # few states, so pairs repeat and the trace both refreshes and fills up
+        s, a, sn = int(rng.integers(12)), int(rng.integers(4)), int(rng.integers(12))
+        r = float(rng.choice([-1.0, 1.0])) if rng.random() < 0.05 else -0.01
+        terminal = r != -0.01
+        d1 = q_trace_update_nb(got, s, a, r, sn, 0.2, 0.99, 0.95, terminal, *tr)
+        d2 = q_trace_update(want, s, a, r, sn, 0.2, 0.99, 0.95, terminal, trace)
+        assert d1 == pytest.approx(d2, abs=1e-12)
+        assert tr[3][0] == len(trace)
+    assert np.allclose(got, want, atol=1e-12)
+
+
+def test_a_reward_reaches_back_along_the_trace_and_ends_it() -> None:
+    from twolayer.rl.qlearning import q_trace_update_nb
+
+    table = np.zeros((4, 2))
+    tr = _trace_arrays()
+    for s in range(3):  # three steps without reward, then +1 on the fourth
+        q_trace_update_nb(table, s, 0, 0.0, s + 1, 0.5, 0.9, 0.8, False, *tr)
+    assert tr[3][0] == 3
+    q_trace_update_nb(table, 3, 1, 1.0, 0, 0.5, 0.9, 0.8, True, *tr)
+    decay = 0.9 * 0.8
+    assert table[3, 1] == pytest.approx(0.5)
+    assert table[2, 0] == pytest.approx(0.5 * decay)
+    assert table[1, 0] == pytest.approx(0.5 * decay**2)
+    assert table[0, 0] == pytest.approx(0.5 * decay**3)
+    assert tr[3][0] == 0
+
+
+def test_step_cost_and_trace_decay_survive_a_save_load_round_trip(tmp_path) -> None:
+    tables = QTables.initial(QConfig(step_cost=0.02, trace_decay=0.7))
+    tables.save(tmp_path / "q.npz")
+    back = QTables.load(tmp_path / "q.npz")
+    assert back.config.step_cost == 0.02
+    assert back.config.trace_decay == 0.7

@@ -76,7 +76,7 @@ from twolayer.arch.tracker import (
 )
 from twolayer.errors import InputError
 from twolayer.rl.discretise import discretise_nb
-from twolayer.rl.qlearning import QTables, choose_nb, q_update_nb
+from twolayer.rl.qlearning import TRACE_SIZE, QTables, choose_nb, q_trace_update_nb
 from twolayer.sim import World, kernels
 from twolayer.sim.faults import Faults
 from twolayer.sim.kernels import S_READ, S_STATE, S_X
@@ -266,6 +266,8 @@ class ParticleArrays(NamedTuple):
     """(bins,) int64 work space of the histogram."""
     every: int
     """Most ticks batched into one particle update [ticks]."""
+    margin: float
+    """The most-likely state's hysteresis (``TrackerConfig.switch_margin``)."""
 
 
 class PolicyArrays(NamedTuple):
@@ -302,6 +304,18 @@ class RLArrays(NamedTuple):
     """Whether the active module learns."""
     terminal_on_reward: bool
     """Whether a non-zero reward ends the module's return (no bootstrap)."""
+    step_cost: float
+    """The learner's reward on a tick without a planner reward (−step_cost)."""
+    trace_decay: float
+    """λ of the eligibility traces (0 = one-step Q-learning)."""
+    tr_s: np.ndarray
+    """(TRACE_SIZE,) int64: the states of the active module's trace."""
+    tr_a: np.ndarray
+    """(TRACE_SIZE,) int64: their actions."""
+    tr_e: np.ndarray
+    """(TRACE_SIZE,): their eligibilities."""
+    tr_n: np.ndarray
+    """(1,) int64: the live entries of the trace."""
 
 
 class LoopArgs(NamedTuple):
@@ -410,6 +424,8 @@ def _tick_loop(
             cs[_C_PEND] = pend
             cs[_C_PO] = o
             ml = _argmax(belief)
+            if old_ml >= 0 and belief[ml] < belief[old_ml] + pf.margin:
+                ml = old_ml
             ts[TS_MOST_LIKELY] = ml
             reward = 0 if ml == old_ml else (1 if ml == tracker.expected[beh, old_ml] else -1)
         elif macro and age < hand.turn_ticks:
@@ -454,16 +470,23 @@ def _tick_loop(
         if rl.on:
             s_next = discretise_nb(readings, rl.edges)
             if rl.learn:
-                q_update_nb(
+                q_trace_update_nb(
                     rl.q[beh],
                     cs[_C_QS],
                     qa,
-                    float(reward),
+                    float(reward) if reward != 0 else -rl.step_cost,
                     s_next,
                     rl.alpha,
                     rl.gamma,
+                    rl.trace_decay,
                     rl.terminal_on_reward and reward != 0,
+                    rl.tr_s,
+                    rl.tr_a,
+                    rl.tr_e,
+                    rl.tr_n,
                 )
+                if new_beh != beh:
+                    rl.tr_n[0] = 0  # the next module starts a task of its own
             cs[_C_QS] = s_next
             cs[_C_QA] = choose_nb(rl.q[new_beh, s_next], ctl[t], rl.epsilon)
         cs[_C_BEH] = new_beh
@@ -676,6 +699,7 @@ def _particle_arrays(
             scratch=np.zeros_like(pf[0]),
             stamps=np.zeros(n_bins(pm), dtype=np.int64),
             every=int(tc.update_ticks),
+            margin=float(tc.switch_margin),
         )
     return ParticleArrays(
         on=False,
@@ -690,6 +714,7 @@ def _particle_arrays(
         scratch=np.zeros((1, 4)),
         stamps=np.zeros(1, dtype=np.int64),
         every=int(tc.update_ticks),
+        margin=float(tc.switch_margin),
     )
 
 
@@ -722,6 +747,12 @@ def _rl_arrays(q_tables: QTables | None, learn: bool) -> RLArrays:
             epsilon=0.0,
             learn=bool(learn),
             terminal_on_reward=False,
+            step_cost=0.0,
+            trace_decay=0.0,
+            tr_s=np.zeros(1, dtype=np.int64),
+            tr_a=np.zeros(1, dtype=np.int64),
+            tr_e=np.zeros(1),
+            tr_n=np.zeros(1, dtype=np.int64),
         )
     qc = q_tables.config
     return RLArrays(
@@ -734,6 +765,12 @@ def _rl_arrays(q_tables: QTables | None, learn: bool) -> RLArrays:
         epsilon=float(qc.epsilon),
         learn=bool(learn),
         terminal_on_reward=bool(qc.terminal_on_reward),
+        step_cost=float(qc.step_cost),
+        trace_decay=float(qc.trace_decay),
+        tr_s=np.zeros(TRACE_SIZE, dtype=np.int64),
+        tr_a=np.zeros(TRACE_SIZE, dtype=np.int64),
+        tr_e=np.zeros(TRACE_SIZE),
+        tr_n=np.zeros(1, dtype=np.int64),
     )
 
 

@@ -34,9 +34,16 @@ __all__ = [
     "QTables",
     "choose",
     "choose_nb",
+    "q_trace_update",
+    "q_trace_update_nb",
     "q_update",
     "q_update_nb",
 ]
+
+TRACE_SIZE = 64
+"""Most (state, action) pairs an eligibility trace holds; older pairs beyond it are dropped."""
+TRACE_FLOOR = 1e-3
+"""Trace entries whose eligibility falls below this are dropped."""
 
 N_MODULES = 3
 """One table per POMDP action: forward, turn left, turn right."""
@@ -69,6 +76,13 @@ class QConfig:
     """That head start [reward units] (≥ 0)."""
     terminal_on_reward: bool = True
     """Whether a non-zero reward ends the module's episode (no bootstrap on that update)."""
+    trace_decay: float = 0.0
+    """λ of the eligibility traces, in [0, 1): each update also moves the module's earlier
+    (state, action) pairs of its current task by α · δ · (γλ)^age (Watkins & Dayan's
+    one-step rule at 0). A task ends on a planner reward or when the module is left."""
+    step_cost: float = 0.0
+    """The learner's reward on every tick without a planner reward is −step_cost [reward
+    units] (≥ 0): a module that makes no transition loses value, so ε-greedy moves on."""
 
     def __post_init__(self) -> None:
         acts = tuple((int(a), int(b)) for a, b in self.actions)
@@ -100,6 +114,10 @@ class QConfig:
                     f"QConfig.prior_actions: {p} is not an action index (0..{len(acts) - 1}) or −1"
                 )
         object.__setattr__(self, "prior_actions", tuple(int(p) for p in self.prior_actions))
+        if not 0.0 <= self.trace_decay < 1.0:
+            raise InputError(f"QConfig.trace_decay must be in [0, 1), got {self.trace_decay}")
+        if not (math.isfinite(self.step_cost) and self.step_cost >= 0.0):
+            raise InputError(f"QConfig.step_cost must be >= 0, got {self.step_cost}")
         if not (math.isfinite(self.prior_bonus) and self.prior_bonus >= 0.0):
             raise InputError(f"QConfig.prior_bonus must be >= 0, got {self.prior_bonus}")
 
@@ -174,6 +192,8 @@ class QTables:
             prior_actions=np.array(c.prior_actions, dtype=np.int64),
             prior_bonus=c.prior_bonus,
             terminal_on_reward=c.terminal_on_reward,
+            step_cost=c.step_cost,
+            trace_decay=c.trace_decay,
         )
 
     @classmethod
@@ -197,6 +217,8 @@ class QTables:
                     prior_actions=_triple(data["prior_actions"]),
                     prior_bonus=float(data["prior_bonus"]),
                     terminal_on_reward=bool(data["terminal_on_reward"]),
+                    step_cost=float(data["step_cost"]),
+                    trace_decay=float(data["trace_decay"]),
                 )
                 q = np.array(data["q"], dtype=np.float64)
         except FileNotFoundError:
@@ -280,4 +302,97 @@ def q_update(
     target = reward if terminal else reward + gamma * float(np.max(table[s_next]))
     delta = target - float(table[s, a])
     table[s, a] += alpha * delta
+    return delta
+
+
+@njit(cache=True)
+def q_trace_update_nb(
+    table: np.ndarray,
+    s: int,
+    a: int,
+    reward: float,
+    s_next: int,
+    alpha: float,
+    gamma: float,
+    lam: float,
+    terminal: bool,
+    tr_s: np.ndarray,
+    tr_a: np.ndarray,
+    tr_e: np.ndarray,
+    tr_n: np.ndarray,
+) -> float:
+    """One Q(λ) step on ``table`` (n_rows, n_actions) in place, with a replacing trace held
+    sparsely: ``tr_s``, ``tr_a`` (TRACE_SIZE,) int64 and ``tr_e`` (TRACE_SIZE,) the pairs and
+    their eligibilities, ``tr_n`` (1,) int64 how many are live. (s, a) gets eligibility 1,
+    every live pair moves by α·δ·e, then e ← γλ·e; pairs below TRACE_FLOOR are dropped, and
+    all of them on a terminal step. Returns the TD error δ."""
+    target = reward
+    if not terminal:
+        best = table[s_next, 0]
+        for b in range(1, table.shape[1]):
+            if table[s_next, b] > best:
+                best = table[s_next, b]
+        target += gamma * best
+    delta = target - table[s, a]
+    n = tr_n[0]
+    found = -1
+    for i in range(n):
+        if tr_s[i] == s and tr_a[i] == a:
+            found = i
+            break
+    if found >= 0:
+        tr_e[found] = 1.0
+    else:
+        if n == tr_s.shape[0]:  # full: drop the oldest (entry 0)
+            for i in range(1, n):
+                tr_s[i - 1] = tr_s[i]
+                tr_a[i - 1] = tr_a[i]
+                tr_e[i - 1] = tr_e[i]
+            n -= 1
+        tr_s[n] = s
+        tr_a[n] = a
+        tr_e[n] = 1.0
+        n += 1
+    decay = gamma * lam
+    kept = 0
+    for i in range(n):
+        table[tr_s[i], tr_a[i]] += alpha * delta * tr_e[i]
+        e = tr_e[i] * decay
+        if e >= TRACE_FLOOR and not terminal:
+            tr_s[kept] = tr_s[i]
+            tr_a[kept] = tr_a[i]
+            tr_e[kept] = e
+            kept += 1
+    tr_n[0] = kept
+    return delta
+
+
+def q_trace_update(
+    table: np.ndarray,
+    s: int,
+    a: int,
+    reward: float,
+    s_next: int,
+    alpha: float,
+    gamma: float,
+    lam: float,
+    terminal: bool,
+    trace: list[list[float]],
+) -> float:
+    """NumPy reference of :func:`q_trace_update_nb`; ``trace`` is a list of [s, a, e] in
+    insertion order, updated in place."""
+    target = reward if terminal else reward + gamma * float(np.max(table[s_next]))
+    delta = target - float(table[s, a])
+    for entry in trace:
+        if entry[0] == s and entry[1] == a:
+            entry[2] = 1.0
+            break
+    else:
+        if len(trace) == TRACE_SIZE:
+            trace.pop(0)
+        trace.append([s, a, 1.0])
+    for entry in trace:
+        table[int(entry[0]), int(entry[1])] += alpha * delta * entry[2]
+        entry[2] *= gamma * lam
+    trace[:] = [] if terminal else [e for e in trace if e[2] >= TRACE_FLOOR]
     return delta
