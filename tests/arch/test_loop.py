@@ -18,6 +18,7 @@ from twolayer.pomdp.solvers import make_solver
 from twolayer.rl import QConfig, QTables, choose, discretise
 from twolayer.rl.qlearning import q_trace_update
 from twolayer.sim import kernels, load_map
+from twolayer.sim.faults import Faults
 
 CONFIG = ControllerConfig()
 
@@ -68,9 +69,11 @@ def policy(event_model):
     return np.asarray(sol.policy.vectors), np.asarray(sol.policy.actions)
 
 
-def _reference_episode(world, event_model, vectors, actions, tables, config, pose, rng, n):
+def _reference_episode(
+    world, event_model, vectors, actions, tables, config, pose, rng, n, faults=None
+):
     """The loop of twolayer.arch.loop in plain Python/NumPy (same random streams)."""
-    field, model = sim_inputs(world, kernels_faults(), config.noise)
+    field, model = sim_inputs(world, faults or kernels_faults(), config.noise)
     streams = Streams(rng, 50)
     sim = np.zeros(kernels.STATE_SIZE)
     sim[:3] = pose
@@ -108,6 +111,7 @@ def _reference_episode(world, event_model, vectors, actions, tables, config, pos
         qa = choose(tables.q[beh, qs], streams.first, qc.epsilon)
     out = []
     trace: list[list[float]] = []
+    held = 0
     hand = config.hand
     over = 0
     runs_on = tables is None or config.rl_run_on
@@ -123,6 +127,8 @@ def _reference_episode(world, event_model, vectors, actions, tables, config, pos
         old_ml = int(ts[TS_MOST_LIKELY])
         if particles:
             key = 2 * len(out) + 2
+            # the encoders' speeds: the commands after the motor faults
+            left, right = int(sim[kernels.S_WHEEL]), int(sim[kernels.S_WHEEL + 1])
             if pend > 0 and (int(left), int(right)) != (pl, pr):
                 pf, meta, b = pf_step_reference(
                     pf, meta, seed, key, pl, pr, pend, po, pm, params, n_s
@@ -161,9 +167,12 @@ def _reference_episode(world, event_model, vectors, actions, tables, config, pos
                 tables.q[beh], qs, qa, r, sn, qc.alpha, qc.gamma, qc.trace_decay, reward != 0,
                 trace,
             )  # fmt: skip
-            if new_beh != beh:
+            qs = sn
+            held += 1
+            if new_beh != beh or reward != 0 or held >= qc.hold_ticks:
+                qa, held = choose(tables.q[new_beh, sn], streams.ctl[streams.t], qc.epsilon), 0
+            if new_beh != beh or tables.q[new_beh, sn, qa] < np.max(tables.q[new_beh, sn]):
                 trace.clear()
-            qs, qa = sn, choose(tables.q[new_beh, sn], streams.ctl[streams.t], qc.epsilon)
         out.append((int(sim[kernels.S_STATE]), int(ts[TS_MOST_LIKELY]), beh, reward, o, qa_used))
         beh = new_beh
         streams.t += 1
@@ -206,17 +215,23 @@ def test_compiled_loop_equals_the_python_reference(
     # another order may split a tie the other way)
     vectors = vectors + 1e-3 * np.arange(len(vectors))[:, None]
     pose = world.sample_pose(37, np.random.default_rng(0))
-    qc = QConfig(epsilon=0.2, trace_decay=0.9, step_cost=0.01) if traces else QConfig(epsilon=0.2)
+    qc = (
+        QConfig(epsilon=0.2, trace_decay=0.9, step_cost=0.01, hold_ticks=3)
+        if traces
+        else QConfig(epsilon=0.2)
+    )
     tables = QTables.initial(qc) if low_level == "rl" else None
     ref_tables = tables.copy() if tables is not None else None
     n = 400
+    # "traces" runs under the right motor's failure: the particles move by the encoders
+    faults = Faults(actuator_delta=(0, 2)) if traces else None
     got = run_episode(
-        world, None, event_model, vectors, actions, low_level, tables, config,
+        world, faults, event_model, vectors, actions, low_level, tables, config,
         start_pose=pose, rng=np.random.default_rng(1), max_ticks=n, record=True,
     )  # fmt: skip
     want = _reference_episode(
         world, event_model, vectors, actions, ref_tables, config, pose,
-        np.random.default_rng(1), n,
+        np.random.default_rng(1), n, faults,
     )  # fmt: skip
     assert got.ticks == len(want)
     cols = np.column_stack(

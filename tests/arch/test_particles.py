@@ -12,6 +12,7 @@ from twolayer.arch.coder import bits, encode
 from twolayer.arch.config import CoderConfig, TrackerConfig
 from twolayer.errors import InputError
 from twolayer.sim import Simulator, load_map
+from twolayer.sim.faults import Faults
 
 CODER = CoderConfig()
 TRACKER = TrackerConfig()
@@ -200,9 +201,7 @@ def test_the_compiled_collision_rule_equals_the_numpy_reference(pm) -> None:
     assert checked > 2000 and blocked > 100
 
 
-def test_particles_follow_a_robot_that_drives_into_walls_and_slides_along_them(
-    world, pm
-) -> None:
+def test_particles_follow_a_robot_that_drives_into_walls_and_slides_along_them(world, pm) -> None:
     rng = np.random.default_rng(8)
     actions = ((8, 8), (5, 8), (8, 5), (-4, 4), (4, -4))
     params = P.pack_params(pm, TRACKER)
@@ -229,3 +228,40 @@ def test_particles_follow_a_robot_that_drives_into_walls_and_slides_along_them(
             hits += int(np.argmax(belief)) == world.state_of(*sim.pose)
             ticks += 1
     assert hits / ticks >= 0.75
+
+
+def _follow_with_failing_right_motor(world, pm, *, encoders: bool) -> float:
+    rng = np.random.default_rng(12)
+    params = P.pack_params(pm, TRACKER)
+    hits = ticks = 0
+    for start in (9, 26, 44):
+        sim = Simulator(world, rng=rng, faults=Faults(actuator_delta=(0, 2)))
+        pose = world.sample_pose(start, rng)
+        sim.reset(pose)
+        b = np.full(world.n_states, 0.01 / (world.n_states - 1))
+        b[world.state_of(*pose)] = 0.99
+        pf, meta = P.init_particles(pm, b, TRACKER.particles, seed=start)
+        scratch = np.zeros_like(pf)
+        stamps = np.zeros(P.n_bins(pm), dtype=np.int64)
+        belief = np.zeros(world.n_states)
+        for t in range(400):
+            r = sim.readings()
+            left, right = (4, -4) if max(r[1:5]) > 600 else (8, 8)
+            sim.step(left, right)
+            if encoders:
+                left, right = sim.encoder_speeds
+            o = encode(sim.readings(), CODER)
+            P.pf_step_nb(
+                pf, meta, np.uint64(start), t + 2, left, right, 1, o, pm.table, params,
+                pm.field, pm.model, pm.free_xy, scratch, stamps, belief,
+            )  # fmt: skip
+            hits += int(np.argmax(belief)) == world.state_of(*sim.pose)
+            ticks += 1
+    return hits / ticks
+
+
+def test_particles_moved_by_the_encoders_follow_a_robot_whose_right_motor_fails(world, pm) -> None:
+    by_encoders = _follow_with_failing_right_motor(world, pm, encoders=True)
+    by_commands = _follow_with_failing_right_motor(world, pm, encoders=False)
+    assert by_encoders >= 0.8
+    assert by_encoders > by_commands + 0.1

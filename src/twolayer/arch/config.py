@@ -51,6 +51,9 @@ class TrackerKind(enum.StrEnum):
     """The map-based particle tracker (:mod:`twolayer.arch.particles`)."""
     EVENT = "event"
     """The event-model tracker (:mod:`twolayer.arch.tracker`)."""
+    ORACLE = "oracle"
+    """Not a tracker: the belief is the true state on every tick (an upper bound for
+    ablations: rewards and plans as a perfect top layer would give them)."""
 
 
 class Replan(enum.StrEnum):

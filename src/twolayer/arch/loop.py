@@ -76,10 +76,16 @@ from twolayer.arch.tracker import (
 )
 from twolayer.errors import InputError
 from twolayer.rl.discretise import discretise_nb
-from twolayer.rl.qlearning import TRACE_SIZE, QTables, choose_nb, q_trace_update_nb
+from twolayer.rl.qlearning import (
+    TRACE_SIZE,
+    QTables,
+    choose_nb,
+    is_greedy_nb,
+    q_trace_update_nb,
+)
 from twolayer.sim import World, kernels
 from twolayer.sim.faults import Faults
-from twolayer.sim.kernels import S_READ, S_STATE, S_X
+from twolayer.sim.kernels import S_READ, S_STATE, S_WHEEL, S_X
 
 __all__ = [
     "ControllerRecord",
@@ -95,7 +101,9 @@ __all__ = [
 _C_BEH, _C_QS, _C_QA, _C_TICKS, _C_HITS, _C_AGE, _C_TURNED, _C_OVER = 0, 1, 2, 3, 4, 5, 6, 7
 # the particle tracker's pending ticks, their command and the last observation it used
 _C_PEND, _C_PL, _C_PR, _C_PO = 8, 9, 10, 11
-_C_SIZE = 12
+# ticks the RL action has been held
+_C_HOLD = 12
+_C_SIZE = 13
 # kernel status
 _ST_BLOCK, _ST_EVENT, _ST_GOAL, _ST_TIMEOUT = 0, 1, 2, 3
 
@@ -236,6 +244,8 @@ class TrackerArrays(NamedTuple):
     """(4,) the tracker's state (``TS_*`` offsets: most-likely state first)."""
     events: SparseEvents
     """T split into a floor and a sparse rest, for the prediction."""
+    oracle: bool
+    """Whether the belief is the true state (``TrackerKind.ORACLE``)."""
 
 
 class ParticleArrays(NamedTuple):
@@ -308,6 +318,8 @@ class RLArrays(NamedTuple):
     """The learner's reward on a tick without a planner reward (−step_cost)."""
     trace_decay: float
     """λ of the eligibility traces (0 = one-step Q-learning)."""
+    hold: int
+    """Ticks an action is held before the module chooses again [ticks] (≥ 1)."""
     tr_s: np.ndarray
     """(TRACE_SIZE,) int64: the states of the active module's trace."""
     tr_a: np.ndarray
@@ -401,23 +413,26 @@ def _tick_loop(
         over = cs[_C_OVER]
         age += 1
         if pf.on:
-            # the particles move in batches of ticks with one command (see particles.py): a
-            # new command first updates them by the pending ticks of the old one
+            # the particles move by the wheel encoders' speeds (the commands after any motor
+            # fault), in batches of ticks with one speed pair (see particles.py): a new pair
+            # first updates them by the pending ticks of the old one
+            wl = int(state[S_WHEEL])
+            wr = int(state[S_WHEEL + 1])
             pend = cs[_C_PEND]
             key = 2 * cs[_C_TICKS] + 2
-            if pend > 0 and (left != cs[_C_PL] or right != cs[_C_PR]):
+            if pend > 0 and (wl != cs[_C_PL] or wr != cs[_C_PR]):
                 pf_step_nb(
                     pf.pf, pf.meta, pf.seed, key, cs[_C_PL], cs[_C_PR], pend, cs[_C_PO],
                     pf.table, pf.params, pf.field, pf.model, pf.free, pf.scratch, pf.stamps,
                     belief,
                 )  # fmt: skip
                 pend = 0
-            cs[_C_PL] = left
-            cs[_C_PR] = right
+            cs[_C_PL] = wl
+            cs[_C_PR] = wr
             pend += 1
             if pend >= pf.every or o != cs[_C_PO]:
                 pf_step_nb(
-                    pf.pf, pf.meta, pf.seed, key + 1, left, right, pend, o, pf.table,
+                    pf.pf, pf.meta, pf.seed, key + 1, wl, wr, pend, o, pf.table,
                     pf.params, pf.field, pf.model, pf.free, pf.scratch, pf.stamps, belief,
                 )  # fmt: skip
                 pend = 0
@@ -426,6 +441,13 @@ def _tick_loop(
             ml = _argmax(belief)
             if old_ml >= 0 and belief[ml] < belief[old_ml] + pf.margin:
                 ml = old_ml
+            ts[TS_MOST_LIKELY] = ml
+            reward = 0 if ml == old_ml else (1 if ml == tracker.expected[beh, old_ml] else -1)
+        elif tracker.oracle:
+            ml = int(state[S_STATE])
+            if 0 <= old_ml < belief.shape[0]:
+                belief[old_ml] = 0.0
+            belief[ml] = 1.0
             ts[TS_MOST_LIKELY] = ml
             reward = 0 if ml == old_ml else (1 if ml == tracker.expected[beh, old_ml] else -1)
         elif macro and age < hand.turn_ticks:
@@ -485,10 +507,16 @@ def _tick_loop(
                     rl.tr_e,
                     rl.tr_n,
                 )
-                if new_beh != beh:
-                    rl.tr_n[0] = 0  # the next module starts a task of its own
             cs[_C_QS] = s_next
-            cs[_C_QA] = choose_nb(rl.q[new_beh, s_next], ctl[t], rl.epsilon)
+            held = cs[_C_HOLD] + 1
+            if new_beh != beh or reward != 0 or held >= rl.hold:
+                cs[_C_QA] = choose_nb(rl.q[new_beh, s_next], ctl[t], rl.epsilon)
+                held = 0
+            cs[_C_HOLD] = held
+            if new_beh != beh or not is_greedy_nb(rl.q[new_beh, s_next], cs[_C_QA]):
+                # the next module starts a task of its own; an exploratory action ends the
+                # trace (Watkins's Q(λ): the earlier pairs' return no longer follows)
+                rl.tr_n[0] = 0
         cs[_C_BEH] = new_beh
         tick = cs[_C_TICKS]
         if record:
@@ -674,6 +702,7 @@ def _tracker_arrays(
         scratch=np.empty(belief.shape[0]),
         ts=np.array([-1.0, 0.0, 0.0, 0.0]),
         events=events,
+        oracle=tracker.kind == TrackerKind.ORACLE,
     )
 
 
@@ -719,11 +748,19 @@ def _particle_arrays(
 
 
 def _observe_start(
-    tracker: TrackerArrays, particles: ParticleArrays, o0: int, seed: np.uint64
+    tracker: TrackerArrays,
+    particles: ParticleArrays,
+    o0: int,
+    seed: np.uint64,
+    start_state: int,
 ) -> None:
     """Multiplies the start pose's observation ``o0`` into the belief (through the particles
-    with the particle tracker) and sets the most-likely state."""
-    if particles.on:
+    with the particle tracker; the oracle puts all of it on ``start_state``) and sets the
+    most-likely state."""
+    if tracker.oracle and 0 <= start_state < tracker.belief.shape[0]:
+        tracker.belief[:] = 0.0
+        tracker.belief[start_state] = 1.0
+    elif particles.on:
         p = particles
         pf_step_nb(
             p.pf, p.meta, seed, 1, 0, 0, 1, o0, p.table, p.params, p.field, p.model, p.free,
@@ -749,6 +786,7 @@ def _rl_arrays(q_tables: QTables | None, learn: bool) -> RLArrays:
             terminal_on_reward=False,
             step_cost=0.0,
             trace_decay=0.0,
+            hold=1,
             tr_s=np.zeros(1, dtype=np.int64),
             tr_a=np.zeros(1, dtype=np.int64),
             tr_e=np.zeros(1),
@@ -767,6 +805,7 @@ def _rl_arrays(q_tables: QTables | None, learn: bool) -> RLArrays:
         terminal_on_reward=bool(qc.terminal_on_reward),
         step_cost=float(qc.step_cost),
         trace_decay=float(qc.trace_decay),
+        hold=int(qc.hold_ticks),
         tr_s=np.zeros(TRACE_SIZE, dtype=np.int64),
         tr_a=np.zeros(TRACE_SIZE, dtype=np.int64),
         tr_e=np.zeros(TRACE_SIZE),
@@ -815,7 +854,7 @@ def _make_episode(
     o0 = encode_nb(readings, coder.pairs, coder.combine, coder.threshold)
     tracker = _tracker_arrays(event_model, config.tracker, belief)
     particles = _particle_arrays(world, config, sim, belief, streams.pf_seed)
-    _observe_start(tracker, particles, o0, streams.pf_seed)
+    _observe_start(tracker, particles, o0, streams.pf_seed, start_state)
     policy = PolicyArrays(
         alpha_t, p_actions, np.empty(alpha_t.shape[1]), config.replan == Replan.TICK
     )

@@ -765,9 +765,7 @@ def _collide_reference(
     hx, hy = x + dx, y + dy
     c, s = math.cos(new_theta), math.sin(new_theta)
     hits = [
-        (ox, oy)
-        for ox, oy in ring
-        if kernels.field_at(field, model[0], hx + ox, hy + oy) < 0.0
+        (ox, oy) for ox, oy in ring if kernels.field_at(field, model[0], hx + ox, hy + oy) < 0.0
     ]
     if not hits:
         return hx, hy, False

@@ -34,6 +34,7 @@ __all__ = [
     "QTables",
     "choose",
     "choose_nb",
+    "is_greedy_nb",
     "q_trace_update",
     "q_trace_update_nb",
     "q_update",
@@ -78,8 +79,14 @@ class QConfig:
     """Whether a non-zero reward ends the module's episode (no bootstrap on that update)."""
     trace_decay: float = 0.0
     """λ of the eligibility traces, in [0, 1): each update also moves the module's earlier
-    (state, action) pairs of its current task by α · δ · (γλ)^age (Watkins & Dayan's
-    one-step rule at 0). A task ends on a planner reward or when the module is left."""
+    (state, action) pairs of its current task by α · δ · (γλ)^age (Watkins's Q(λ),
+    Sutton & Barto 2018 §12.10; the one-step rule at 0). The trace ends on a planner reward,
+    when the module is left and after an exploratory (non-greedy) action."""
+    hold_ticks: int = 1
+    """Ticks a chosen action is held [ticks] (≥ 1; 1 = a choice every tick): the module
+    chooses again after this many ticks, on a planner reward and when it becomes active.
+    Every tick still learns (Q-learning is off-policy), so a held action only stops the
+    dithering between two table rows on their boundary."""
     step_cost: float = 0.0
     """The learner's reward on every tick without a planner reward is −step_cost [reward
     units] (≥ 0): a module that makes no transition loses value, so ε-greedy moves on."""
@@ -114,6 +121,8 @@ class QConfig:
                     f"QConfig.prior_actions: {p} is not an action index (0..{len(acts) - 1}) or −1"
                 )
         object.__setattr__(self, "prior_actions", tuple(int(p) for p in self.prior_actions))
+        if int(self.hold_ticks) != self.hold_ticks or self.hold_ticks < 1:
+            raise InputError(f"QConfig.hold_ticks must be an integer >= 1, got {self.hold_ticks}")
         if not 0.0 <= self.trace_decay < 1.0:
             raise InputError(f"QConfig.trace_decay must be in [0, 1), got {self.trace_decay}")
         if not (math.isfinite(self.step_cost) and self.step_cost >= 0.0):
@@ -194,6 +203,7 @@ class QTables:
             terminal_on_reward=c.terminal_on_reward,
             step_cost=c.step_cost,
             trace_decay=c.trace_decay,
+            hold_ticks=c.hold_ticks,
         )
 
     @classmethod
@@ -219,6 +229,7 @@ class QTables:
                     terminal_on_reward=bool(data["terminal_on_reward"]),
                     step_cost=float(data["step_cost"]),
                     trace_decay=float(data["trace_decay"]),
+                    hold_ticks=int(data["hold_ticks"]),
                 )
                 q = np.array(data["q"], dtype=np.float64)
         except FileNotFoundError:
@@ -303,6 +314,15 @@ def q_update(
     delta = target - float(table[s, a])
     table[s, a] += alpha * delta
     return delta
+
+
+@njit(cache=True)
+def is_greedy_nb(row: np.ndarray, a: int) -> bool:
+    """Whether action ``a`` has the largest value of the table row (n_actions,)."""
+    best = row[0]
+    for b in range(1, row.shape[0]):
+        best = max(best, row[b])
+    return row[a] >= best
 
 
 @njit(cache=True)

@@ -23,7 +23,9 @@ The kernels take few arguments (each one costs time on every call from Python):
   last tick (0/1), the true abstract state (−1 off the state grid, or when the model has no
   state grid), the 8 readings of the last tick [raw units], the 8 noise-free readings at the
   pose and a flag that they are valid (offsets ``S_*``; a state built or edited by hand must
-  have the flag 0); ``states`` is (N, STATE_SIZE) for a batch. A tick that leaves the pose
+  have the flag 0), then the left and right speeds the wheels ran at in the last tick, after
+  the actuator faults [speed units]: what the wheel encoders count (:data:`S_WHEEL`);
+  ``states`` is (N, STATE_SIZE) for a batch. A tick that leaves the pose
   unchanged (a restored collision, a zero command) reuses the noise-free readings.
 
 Structure. Every helper of the public kernels is declared ``inline="always"``: numba inlines
@@ -98,6 +100,7 @@ __all__ = [
     "NORMALS_PER_TICK",
     "RAND_PER_TICK",
     "STATE_SIZE",
+    "S_WHEEL",
     "UNIFORMS_PER_TICK",
     "Model",
     "clearance_field",
@@ -126,7 +129,8 @@ N_NOISE = UNIFORMS_PER_TICK  # first normal column
 S_X, S_Y, S_THETA, S_SPEED, S_BUMP, S_STATE, S_READ = 0, 1, 2, 3, 5, 6, 7
 S_RAW = S_READ + N_SENSORS  # the noise-free readings at the pose
 S_RAW_OK = S_RAW + N_SENSORS  # 1 when S_RAW holds the readings of the current pose
-STATE_SIZE = S_RAW_OK + 1
+S_WHEEL = S_RAW_OK + 1  # the left and right wheel speeds after the actuator faults
+STATE_SIZE = S_WHEEL + 2
 """Length of one robot's state vector."""
 
 N_PROBE_POINTS = N_RAYS * N_PROBES
@@ -602,6 +606,8 @@ def _act(
     state[S_SPEED + 1] = rc
     lc = _fail(lc, model[M_ACT], model[M_ACT + 2], rand[U_FAULT])
     rc = _fail(rc, model[M_ACT + 1], model[M_ACT + 3], rand[U_FAULT + 1])
+    state[S_WHEEL] = lc
+    state[S_WHEEL + 1] = rc
     if model[M_NOISE] != 0.0:
         u_turn = TURN_LO + TURN_SPAN * rand[U_TURN]
         u_x = MOTOR_LO + MOTOR_SPAN * rand[U_X]

@@ -30,6 +30,7 @@ from twolayer.sim.kernels import (
     S_SPEED,
     S_STATE,
     S_THETA,
+    S_WHEEL,
     S_X,
     S_Y,
     TURN_LO,
@@ -206,6 +207,7 @@ def _step_row(
         rc = int(np.clip(rc, last_r - m.accel_limit, last_r + m.accel_limit))
     state[S_SPEED], state[S_SPEED + 1] = lc, rc
     lc, rc = apply_actuator_table(lc, rc, m.actuator_tab, rand[U_FAULT : U_FAULT + 2])
+    state[S_WHEEL], state[S_WHEEL + 1] = lc, rc
     if m.noise:
         factors = (
             TURN_LO + TURN_SPAN * float(rand[U_TURN]),

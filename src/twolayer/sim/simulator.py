@@ -26,7 +26,7 @@ import numpy as np
 from twolayer.errors import InputError
 from twolayer.sim import kernels
 from twolayer.sim.faults import Faults, actuator_table, range_scale, sensor_table
-from twolayer.sim.kernels import S_BUMP, S_READ, S_SPEED, S_STATE, STATE_SIZE
+from twolayer.sim.kernels import S_BUMP, S_READ, S_SPEED, S_STATE, S_WHEEL, STATE_SIZE
 from twolayer.sim.robot import N_SENSORS, RING_DIRECTIONS, RING_RADIUS_MM, probe_table
 
 __all__ = [
@@ -340,6 +340,12 @@ class Simulator(_Core):
     def wheel_speeds(self) -> tuple[int, int]:
         """The last (left, right) commands after clipping and the acceleration limit."""
         return (int(self._state[S_SPEED]), int(self._state[S_SPEED + 1]))
+
+    @property
+    def encoder_speeds(self) -> tuple[int, int]:
+        """The (left, right) speeds the wheels ran at in the last tick, after the actuator
+        faults [speed units]: what the wheel encoders count."""
+        return (int(self._state[S_WHEEL]), int(self._state[S_WHEEL + 1]))
 
     def _result(self) -> StepResult:
         v = self._state.tolist()
