@@ -111,7 +111,6 @@ def _reference_episode(
         qa = choose(tables.q[beh, qs], streams.first, qc.epsilon)
     out = []
     trace: list[list[float]] = []
-    held = 0
     hand = config.hand
     over = 0
     runs_on = tables is None or config.rl_run_on
@@ -143,8 +142,6 @@ def _reference_episode(
                 pend = 0
             po = o
             new_ml = int(np.argmax(b))
-            if b[new_ml] < b[old_ml] + tcfg.switch_margin:
-                new_ml = old_ml
             ts[TS_MOST_LIKELY] = new_ml
             reward = reward_of(event_model.expected, beh, old_ml, new_ml)
         else:
@@ -167,10 +164,7 @@ def _reference_episode(
                 tables.q[beh], qs, qa, r, sn, qc.alpha, qc.gamma, qc.trace_decay, reward != 0,
                 trace,
             )  # fmt: skip
-            qs = sn
-            held += 1
-            if new_beh != beh or reward != 0 or held >= qc.hold_ticks:
-                qa, held = choose(tables.q[new_beh, sn], streams.ctl[streams.t], qc.epsilon), 0
+            qs, qa = sn, choose(tables.q[new_beh, sn], streams.ctl[streams.t], qc.epsilon)
             if new_beh != beh or tables.q[new_beh, sn, qa] < np.max(tables.q[new_beh, sn]):
                 trace.clear()
         out.append((int(sim[kernels.S_STATE]), int(ts[TS_MOST_LIKELY]), beh, reward, o, qa_used))
@@ -203,11 +197,11 @@ def kernels_faults():
 def test_compiled_loop_equals_the_python_reference(
     world, event_model, policy, low_level, replan, tracker, learner
 ) -> None:
-    # "traces": eligibility traces, a step cost and the most-likely state's hysteresis
+    # "traces": eligibility traces and a step cost
     traces = learner == "traces"
     config = ControllerConfig(
         replan=replan,
-        tracker=TrackerConfig(kind=tracker, switch_margin=0.1 if traces else 0.0),
+        tracker=TrackerConfig(kind=tracker),
         start_confidence=0.0 if tracker == "event" else 0.9,
     )
     vectors, actions = policy
@@ -215,11 +209,7 @@ def test_compiled_loop_equals_the_python_reference(
     # another order may split a tie the other way)
     vectors = vectors + 1e-3 * np.arange(len(vectors))[:, None]
     pose = world.sample_pose(37, np.random.default_rng(0))
-    qc = (
-        QConfig(epsilon=0.2, trace_decay=0.9, step_cost=0.01, hold_ticks=3)
-        if traces
-        else QConfig(epsilon=0.2)
-    )
+    qc = QConfig(epsilon=0.2, trace_decay=0.9, step_cost=0.01) if traces else QConfig(epsilon=0.2)
     tables = QTables.initial(qc) if low_level == "rl" else None
     ref_tables = tables.copy() if tables is not None else None
     n = 400

@@ -313,11 +313,6 @@ class TrackerConfig:
     update_ticks: int = 4
     """The particle tracker updates when the observation or the wheel command changes and at
     least every this many ticks [ticks] (≥ 1; 1 = every tick)."""
-    switch_margin: float = 0.0
-    """With the particle tracker, the most-likely state changes only when another state's
-    belief exceeds the current one's by this much [probability] (0 = plain argmax), in
-    [0, 1): a hysteresis that keeps the state, and so the rewards, from flickering while the
-    robot sits on a cell's edge."""
 
     def __post_init__(self) -> None:
         kind = _as_enum("TrackerConfig", "kind", self.kind, TrackerKind)
@@ -331,10 +326,6 @@ class TrackerConfig:
             raise InputError(f"TrackerConfig.particles must be <= {1 << 18}, got {self.particles}")
         if int(self.update_ticks) < 1:
             raise InputError(f"TrackerConfig.update_ticks must be >= 1, got {self.update_ticks}")
-        if not 0.0 <= self.switch_margin < 1.0:
-            raise InputError(
-                f"TrackerConfig.switch_margin must be in [0, 1), got {self.switch_margin}"
-            )
         if int(self.particles_per_bin) < 1 or int(self.inject) < 0:
             raise InputError("TrackerConfig needs particles_per_bin >= 1 and inject >= 0")
         if not 0.0 < self.bit_floor < 0.5:

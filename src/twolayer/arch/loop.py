@@ -101,9 +101,7 @@ __all__ = [
 _C_BEH, _C_QS, _C_QA, _C_TICKS, _C_HITS, _C_AGE, _C_TURNED, _C_OVER = 0, 1, 2, 3, 4, 5, 6, 7
 # the particle tracker's pending ticks, their command and the last observation it used
 _C_PEND, _C_PL, _C_PR, _C_PO = 8, 9, 10, 11
-# ticks the RL action has been held
-_C_HOLD = 12
-_C_SIZE = 13
+_C_SIZE = 12
 # kernel status
 _ST_BLOCK, _ST_EVENT, _ST_GOAL, _ST_TIMEOUT = 0, 1, 2, 3
 
@@ -276,8 +274,6 @@ class ParticleArrays(NamedTuple):
     """(bins,) int64 work space of the histogram."""
     every: int
     """Most ticks batched into one particle update [ticks]."""
-    margin: float
-    """The most-likely state's hysteresis (``TrackerConfig.switch_margin``)."""
 
 
 class PolicyArrays(NamedTuple):
@@ -318,8 +314,6 @@ class RLArrays(NamedTuple):
     """The learner's reward on a tick without a planner reward (−step_cost)."""
     trace_decay: float
     """λ of the eligibility traces (0 = one-step Q-learning)."""
-    hold: int
-    """Ticks an action is held before the module chooses again [ticks] (≥ 1)."""
     tr_s: np.ndarray
     """(TRACE_SIZE,) int64: the states of the active module's trace."""
     tr_a: np.ndarray
@@ -439,8 +433,6 @@ def _tick_loop(
             cs[_C_PEND] = pend
             cs[_C_PO] = o
             ml = _argmax(belief)
-            if old_ml >= 0 and belief[ml] < belief[old_ml] + pf.margin:
-                ml = old_ml
             ts[TS_MOST_LIKELY] = ml
             reward = 0 if ml == old_ml else (1 if ml == tracker.expected[beh, old_ml] else -1)
         elif tracker.oracle:
@@ -508,11 +500,7 @@ def _tick_loop(
                     rl.tr_n,
                 )
             cs[_C_QS] = s_next
-            held = cs[_C_HOLD] + 1
-            if new_beh != beh or reward != 0 or held >= rl.hold:
-                cs[_C_QA] = choose_nb(rl.q[new_beh, s_next], ctl[t], rl.epsilon)
-                held = 0
-            cs[_C_HOLD] = held
+            cs[_C_QA] = choose_nb(rl.q[new_beh, s_next], ctl[t], rl.epsilon)
             if new_beh != beh or not is_greedy_nb(rl.q[new_beh, s_next], cs[_C_QA]):
                 # the next module starts a task of its own; an exploratory action ends the
                 # trace (Watkins's Q(λ): the earlier pairs' return no longer follows)
@@ -728,7 +716,6 @@ def _particle_arrays(
             scratch=np.zeros_like(pf[0]),
             stamps=np.zeros(n_bins(pm), dtype=np.int64),
             every=int(tc.update_ticks),
-            margin=float(tc.switch_margin),
         )
     return ParticleArrays(
         on=False,
@@ -743,7 +730,6 @@ def _particle_arrays(
         scratch=np.zeros((1, 4)),
         stamps=np.zeros(1, dtype=np.int64),
         every=int(tc.update_ticks),
-        margin=float(tc.switch_margin),
     )
 
 
@@ -786,7 +772,6 @@ def _rl_arrays(q_tables: QTables | None, learn: bool) -> RLArrays:
             terminal_on_reward=False,
             step_cost=0.0,
             trace_decay=0.0,
-            hold=1,
             tr_s=np.zeros(1, dtype=np.int64),
             tr_a=np.zeros(1, dtype=np.int64),
             tr_e=np.zeros(1),
@@ -805,7 +790,6 @@ def _rl_arrays(q_tables: QTables | None, learn: bool) -> RLArrays:
         terminal_on_reward=bool(qc.terminal_on_reward),
         step_cost=float(qc.step_cost),
         trace_decay=float(qc.trace_decay),
-        hold=int(qc.hold_ticks),
         tr_s=np.zeros(TRACE_SIZE, dtype=np.int64),
         tr_a=np.zeros(TRACE_SIZE, dtype=np.int64),
         tr_e=np.zeros(TRACE_SIZE),

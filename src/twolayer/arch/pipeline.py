@@ -43,20 +43,21 @@ import numpy as np
 
 from twolayer.arch.behaviours import hand_prior_tables
 from twolayer.arch.collect import CollectConfig, atomic_output, collect, save_runs
-from twolayer.arch.config import CoderConfig, ControllerConfig
+from twolayer.arch.config import CoderConfig, ControllerConfig, TrackerKind
 from twolayer.arch.estimate import EstimateConfig, EstimatedModel, estimate, load_model, save_model
 from twolayer.arch.loop import EpisodeResult, run_episode
 from twolayer.arch.plan import PlanConfig, PlanResult, load_policy, plan, save_plan
 from twolayer.arch.tracker import EventModel
 from twolayer.errors import InputError
 from twolayer.pomdp import AlphaVectorPolicy
-from twolayer.rl.qlearning import QTables
+from twolayer.rl.qlearning import QConfig, QTables
 from twolayer.sim import World, load_map
 from twolayer.sim.faults import Faults
 
 __all__ = [
     "FILES",
     "LOW_LEVELS",
+    "PROFILES",
     "STAGE_EVALUATE",
     "STAGE_REPORT",
     "STAGE_TRAIN",
@@ -70,6 +71,7 @@ __all__ = [
     "load_inputs",
     "load_qtables",
     "plan_stage",
+    "profile_config",
     "run_starts",
     "train_stage",
 ]
@@ -109,7 +111,7 @@ class TrainConfig:
     passes: int = 10
     max_ticks: int = 5000
     max_restarts: int = 0
-    imitate: bool = True
+    imitate: bool = False
     imitation_bonus: float = 0.5
 
     def __post_init__(self) -> None:
@@ -185,6 +187,45 @@ class PipelineConfig:
             train=TrainConfig(passes=1, max_ticks=1500),
             evaluate=EvaluateConfig(max_ticks=1500, max_restarts=0, report_starts=2, gif_frames=25),
         )
+
+    @classmethod
+    def paper(cls, map: str = "default", seed: int = 0, *, quick: bool = False) -> PipelineConfig:
+        """The system as Pyeatt & Howe publish it: the belief over the learned event model
+        (the event tracker, no map), the planning rewards without shaping, incremental
+        pruning with a high LP threshold (ε = 1), and one-step Q-learning from fresh tables
+        with the planner's ±1 rewards only (no traces, no step cost) over the paper's five
+        wheel commands. ``quick`` gives it the budgets of :meth:`quick`."""
+        base = cls.quick(map, seed) if quick else cls.default(map, seed)
+        ctl = base.controller
+        q = QConfig(
+            actions=((8, 8), (5, 8), (8, 5), (-4, 4), (4, -4)), trace_decay=0.0, step_cost=0.0
+        )
+        plan = base.plan if quick else PlanConfig(solver="incprune", epsilon=1.0)
+        return dataclasses.replace(
+            base,
+            estimate=dataclasses.replace(base.estimate, shaping=False),
+            plan=plan,
+            train=dataclasses.replace(base.train, imitate=False),
+            controller=dataclasses.replace(
+                ctl, tracker=dataclasses.replace(ctl.tracker, kind=TrackerKind.EVENT), q=q
+            ),
+        )
+
+
+PROFILES = ("default", "paper")
+"""The names :func:`profile_config` knows."""
+
+
+def profile_config(
+    name: str, map: str = "default", seed: int = 0, *, quick: bool = False
+) -> PipelineConfig:
+    """The pipeline configuration of a profile: ``"default"`` (the best measured system,
+    :meth:`PipelineConfig.default`) or ``"paper"`` (:meth:`PipelineConfig.paper`)."""
+    if name == "default":
+        return PipelineConfig.quick(map, seed) if quick else PipelineConfig.default(map, seed)
+    if name == "paper":
+        return PipelineConfig.paper(map, seed, quick=quick)
+    raise InputError(f"unknown profile {name!r}; choose one of {', '.join(PROFILES)}")
 
 
 LOW_LEVELS = ("hand", "rl")

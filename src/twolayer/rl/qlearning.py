@@ -56,9 +56,10 @@ _SPEED_MAX = 10
 class QConfig:
     """The learner's configuration."""
 
-    actions: tuple[tuple[int, int], ...] = ((8, 8), (5, 8), (8, 5), (-4, 4), (4, -4))
+    actions: tuple[tuple[int, int], ...] = ((8, 8), (5, 8), (8, 5), (-4, 4), (4, -4), (-6, -6))
     """The shared action set: (left, right) wheel commands [speed units, −10..10]: forward,
-    two gentle curves and two spins."""
+    two gentle curves, two spins and a reverse (without it a module facing a wall can only
+    spin, and two rows whose greedy spins point opposite ways trap it: docs/notes)."""
     alpha: float = 0.05
     """Learning rate, in (0, 1]."""
     gamma: float = 0.99
@@ -70,24 +71,19 @@ class QConfig:
     :mod:`twolayer.rl.discretise`); ``(len(bins) + 1) ** 8`` table rows."""
     q_init: float = 0.0
     """Initial value of every entry [reward units]."""
-    prior_actions: tuple[int, int, int] = (0, 3, 4)
+    prior_actions: tuple[int, int, int] = (-1, -1, -1)
     """Per module (forward, left, right), the index of an action that starts with
     ``q_init + prior_bonus`` (the greedy choice of an untrained module), or −1 for none."""
     prior_bonus: float = 0.01
     """That head start [reward units] (≥ 0)."""
     terminal_on_reward: bool = True
     """Whether a non-zero reward ends the module's episode (no bootstrap on that update)."""
-    trace_decay: float = 0.0
+    trace_decay: float = 0.95
     """λ of the eligibility traces, in [0, 1): each update also moves the module's earlier
     (state, action) pairs of its current task by α · δ · (γλ)^age (Watkins's Q(λ),
     Sutton & Barto 2018 §12.10; the one-step rule at 0). The trace ends on a planner reward,
     when the module is left and after an exploratory (non-greedy) action."""
-    hold_ticks: int = 1
-    """Ticks a chosen action is held [ticks] (≥ 1; 1 = a choice every tick): the module
-    chooses again after this many ticks, on a planner reward and when it becomes active.
-    Every tick still learns (Q-learning is off-policy), so a held action only stops the
-    dithering between two table rows on their boundary."""
-    step_cost: float = 0.0
+    step_cost: float = 0.03
     """The learner's reward on every tick without a planner reward is −step_cost [reward
     units] (≥ 0): a module that makes no transition loses value, so ε-greedy moves on."""
 
@@ -121,8 +117,6 @@ class QConfig:
                     f"QConfig.prior_actions: {p} is not an action index (0..{len(acts) - 1}) or −1"
                 )
         object.__setattr__(self, "prior_actions", tuple(int(p) for p in self.prior_actions))
-        if int(self.hold_ticks) != self.hold_ticks or self.hold_ticks < 1:
-            raise InputError(f"QConfig.hold_ticks must be an integer >= 1, got {self.hold_ticks}")
         if not 0.0 <= self.trace_decay < 1.0:
             raise InputError(f"QConfig.trace_decay must be in [0, 1), got {self.trace_decay}")
         if not (math.isfinite(self.step_cost) and self.step_cost >= 0.0):
@@ -203,7 +197,6 @@ class QTables:
             terminal_on_reward=c.terminal_on_reward,
             step_cost=c.step_cost,
             trace_decay=c.trace_decay,
-            hold_ticks=c.hold_ticks,
         )
 
     @classmethod
@@ -229,7 +222,6 @@ class QTables:
                     terminal_on_reward=bool(data["terminal_on_reward"]),
                     step_cost=float(data["step_cost"]),
                     trace_decay=float(data["trace_decay"]),
-                    hold_ticks=int(data["hold_ticks"]),
                 )
                 q = np.array(data["q"], dtype=np.float64)
         except FileNotFoundError:
