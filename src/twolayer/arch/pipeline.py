@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -374,10 +375,16 @@ def load_inputs(
 
 
 def train_stage(
-    out: Path, config: PipelineConfig, *, progress: bool = False, world: World | None = None
+    out: Path,
+    config: PipelineConfig,
+    *,
+    progress: bool = False,
+    world: World | None = None,
+    on_pass: Callable[[int, list[StartOutcome]], None] | None = None,
 ) -> QTables:
     """Train fresh Q-tables: ``passes`` trials of the RL controller, learning on;
-    writes ``qtables.npz``."""
+    writes ``qtables.npz``. ``on_pass(p, outcomes)``, when given, receives each pass's
+    outcomes (the learning curve)."""
     from tqdm.auto import tqdm
 
     out = Path(out)
@@ -391,7 +398,7 @@ def train_stage(
     controller = Controller(model.event_model(), policy, "rl", tables, ctl)
     for p in tqdm(range(tc.passes), desc="train", unit="pass", disable=not progress):
         seed = np.random.SeedSequence(config.seed, spawn_key=(STAGE_TRAIN, p))
-        run_starts(
+        outcomes = run_starts(
             world,
             controller,
             seed=seed,
@@ -401,6 +408,8 @@ def train_stage(
             progress=progress,
             desc=f"pass {p + 1}",
         )
+        if on_pass is not None:
+            on_pass(p, outcomes)
     path = out / FILES["qtables"]
     with atomic_output(path) as tmp:
         tables.save(tmp)

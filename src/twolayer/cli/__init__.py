@@ -28,6 +28,7 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     from twolayer.cli import pomdp as pomdp_cli
+    from twolayer.cli import reproduce as reproduce_cli
     from twolayer.cli import run as run_cli
     from twolayer.cli import sim as sim_cli
 
@@ -41,6 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     run_cli.register(groups)
     sim_cli.register(groups)
     pomdp_cli.register(groups)
+    reproduce_cli.register(groups)
     return parser
 
 

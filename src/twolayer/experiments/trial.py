@@ -20,7 +20,7 @@ hand-coded controller from the same start poses, written to ``metrics.json``.
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -51,6 +51,7 @@ __all__ = [
     "TrialMetrics",
     "TrialResult",
     "evaluate_stage",
+    "run_sequence",
     "run_trial",
 ]
 
@@ -146,6 +147,33 @@ def run_trial(
         desc=desc,
     )
     return TrialResult(tuple(outcomes), TrialMetrics.of(outcomes))
+
+
+def run_sequence(
+    world: World,
+    controller: Controller,
+    faults: Sequence[Faults | None],
+    config: TrialConfig | None = None,
+    *,
+    seeds: Sequence[int | np.random.SeedSequence],
+    on_trial: Callable[[int, TrialResult], None] | None = None,
+) -> list[TrialResult]:
+    """Trials one after the other, trial ``k`` under ``faults[k]`` with stream ``seeds[k]``.
+
+    The controller is the same object throughout: with the RL low level and learning on,
+    its Q-tables (updated in place) leave trial ``k`` as they enter trial ``k + 1`` — the
+    paper's continuous learning. The caller passes a copy when the tables must be kept.
+    ``on_trial(k, result)`` is called after each trial (with the tables as they are then).
+    """
+    if len(faults) != len(seeds):
+        raise InputError(f"{len(faults)} fault settings for {len(seeds)} trial seeds")
+    results = []
+    for k, (f, seed) in enumerate(zip(faults, seeds, strict=True)):
+        result = run_trial(world, controller, config, seed=seed, faults=f)
+        if on_trial is not None:
+            on_trial(k, result)
+        results.append(result)
+    return results
 
 
 def evaluate_stage(
