@@ -164,16 +164,24 @@ def run_sequence(
     its Q-tables (updated in place) leave trial ``k`` as they enter trial ``k + 1`` — the
     paper's continuous learning. The caller passes a copy when the tables must be kept.
     ``on_trial(k, result)`` is called after each trial (with the tables as they are then).
+    The seeds are not consumed: a ``SeedSequence`` passed again gives the same trial.
     """
     if len(faults) != len(seeds):
         raise InputError(f"{len(faults)} fault settings for {len(seeds)} trial seeds")
     results = []
     for k, (f, seed) in enumerate(zip(faults, seeds, strict=True)):
-        result = run_trial(world, controller, config, seed=seed, faults=f)
+        result = run_trial(world, controller, config, seed=_fresh(seed), faults=f)
         if on_trial is not None:
             on_trial(k, result)
         results.append(result)
     return results
+
+
+def _fresh(seed: int | np.random.SeedSequence) -> int | np.random.SeedSequence:
+    """An unspawned copy of a ``SeedSequence`` (spawning advances the original)."""
+    if isinstance(seed, np.random.SeedSequence):
+        return np.random.SeedSequence(seed.entropy, spawn_key=seed.spawn_key)
+    return seed
 
 
 def evaluate_stage(
