@@ -60,7 +60,11 @@ def test_the_tables_after_trial_k_are_the_input_of_trial_k_plus_1(arch, world) -
         alone = start.copy()
         alone.q[...] = q_in
         single = run_trial(
-            world, _controller(arch, "rl", alone), TINY_TRIAL, seed=trial_seed(5, k), faults=FAULTS[k]
+            world,
+            _controller(arch, "rl", alone),
+            TINY_TRIAL,
+            seed=trial_seed(5, k),
+            faults=FAULTS[k],
         )
         assert single.metrics == seq[k].metrics, k
         np.testing.assert_array_equal(alone.q, q_out)
