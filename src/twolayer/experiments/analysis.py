@@ -146,17 +146,22 @@ def band(values: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
     n_steps = values.shape[1]
     mean = np.full(n_steps, np.nan)
     lo, hi = mean.copy(), mean.copy()
-    for j in range(n_steps):
-        col = values[:, j]
-        col = col[np.isfinite(col)]
-        if col.size == 0:
-            continue
+    finite = np.isfinite(values)
+    counts = finite.sum(axis=0)
+    full = counts == values.shape[0]
+    if values.shape[0] >= 2 and full.any():
+        mean[full] = values[:, full].mean(axis=0)
+        lo[full], hi[full] = _bootstrap(values[:, full])
+    for j in np.flatnonzero(~full & (counts > 0)):
+        col = values[finite[:, j], j]
         mean[j] = col.mean()
         if col.size == 1:
             lo[j] = hi[j] = mean[j]
         else:
             a, b = _bootstrap(col[:, None])
             lo[j], hi[j] = a[0], b[0]
+    if values.shape[0] == 1:
+        mean[full] = lo[full] = hi[full] = values[0, full]
     return mean, lo, hi
 
 
