@@ -299,8 +299,9 @@ class DaskExecutor:
             for i, args in enumerate(jobs)
         ]
         try:
-            for future in as_completed(futures):
-                yield future.result()
+            with self.client.as_current():
+                for future in as_completed(futures):
+                    yield future.result()
         finally:
             for f in futures:
                 f.cancel()
