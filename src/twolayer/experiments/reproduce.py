@@ -206,11 +206,18 @@ def reproduce(
     out = Path(out)
     _writable_folder(out)
     conf = configuration(profile, map, quick)
-    store = open_store(out / DB_NAME, conf)
+    db = out / DB_NAME
+    if db.exists():
+        open_store(db, conf).close()  # a foreign database is refused before any work
+    executor: Executor = (
+        DaskExecutor(scheduler) if scheduler is not None else LocalExecutor(workers)
+    )
     try:
-        executor: Executor = (
-            DaskExecutor(scheduler) if scheduler is not None else LocalExecutor(workers)
-        )
+        store = open_store(db, conf)
+    except InputError:
+        executor.close()
+        raise
+    try:
         try:
             store.start_run(argv, executor.workers, scheduler)
             conditions = [c for n in experiments for c in EXPERIMENTS[n].conditions(quick)]
