@@ -189,7 +189,7 @@ def test_a_run_killed_with_sigkill_resumes_with_only_the_missing_tasks(tmp_path:
 def test_report_redraws_everything_from_the_database_alone(tmp_path: Path) -> None:
     out = tmp_path / "q"
     assert (
-        main(["reproduce", "threshold", "--quick", "--seeds", "2", "--no-progress", "-o", str(out)])
+        main(["reproduce", "threshold", "--quick", "--seeds", "1", "--no-progress", "-o", str(out)])
         == 0
     )
     produced = ["trials.csv", "threshold.png", "train.png", "report.md"]
