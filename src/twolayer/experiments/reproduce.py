@@ -29,7 +29,6 @@ from typing import Any
 
 import numpy as np
 
-from twolayer import __version__
 from twolayer.errors import InputError
 from twolayer.experiments import beyond, fig3, fig4
 from twolayer.experiments.analysis import Claim, band, interval, matrix, save_figure
@@ -42,7 +41,14 @@ from twolayer.experiments.engine import (
     run_sweep,
 )
 from twolayer.experiments.profiles import get_profile
-from twolayer.experiments.store import DB_NAME, Store, TrialRow, metric_columns, open_store
+from twolayer.experiments.store import (
+    DB_NAME,
+    SOFTWARE_VERSION,
+    Store,
+    TrialRow,
+    metric_columns,
+    open_store,
+)
 from twolayer.experiments.sweep import Condition, tasks_of
 from twolayer.sim import load_map
 
@@ -364,7 +370,7 @@ def _report(
     lines = [
         "# The paper's experiments: results",
         "",
-        f"Written by twolayer {__version__} on "
+        f"Written by twolayer {SOFTWARE_VERSION} on "
         f"{datetime.now(UTC).strftime('%Y-%m-%d %H:%M UTC')} from `results.sqlite` alone "
         "(`twolayer report DIR` writes it again).",
         "",

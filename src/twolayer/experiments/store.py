@@ -32,7 +32,6 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from twolayer import __version__
 from twolayer.errors import InputError
 from twolayer.experiments.trial import TrialMetrics
 
@@ -40,12 +39,28 @@ __all__ = [
     "DB_NAME",
     "KEY_COLUMNS",
     "SCHEMA_VERSION",
+    "SOFTWARE_VERSION",
     "Store",
     "TaskRecord",
     "TrialRow",
     "metric_columns",
     "open_store",
 ]
+
+
+def _software_version() -> str:
+    """The installed package's version (``importlib.metadata``; the layering keeps the
+    package's ``__init__`` out of reach)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("twolayer")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+SOFTWARE_VERSION = _software_version()
+"""The software version stored with every run, task and trial."""
 
 DB_NAME = "results.sqlite"
 SCHEMA_VERSION = 1
@@ -74,7 +89,7 @@ class TrialRow:
     level: float
     metrics: dict[str, Any]
     task: str = ""
-    version: str = __version__
+    version: str = SOFTWARE_VERSION
 
 
 @dataclass(frozen=True)
@@ -152,7 +167,7 @@ class Store:
             cur = self.conn.execute(
                 "INSERT INTO runs (started, argv, version, workers, scheduler) "
                 "VALUES (?, ?, ?, ?, ?)",
-                (_now(), json.dumps(list(argv)), __version__, workers, scheduler),
+                (_now(), json.dumps(list(argv)), SOFTWARE_VERSION, workers, scheduler),
             )
         self.run = int(cur.lastrowid or 0)
         return self.run
@@ -179,7 +194,7 @@ class Store:
                     task.cpu_seconds,
                     task.wall_seconds,
                     self.run,
-                    __version__,
+                    SOFTWARE_VERSION,
                 ),
             )
 
