@@ -40,6 +40,7 @@ __all__ = [
     "levels",
     "matrix",
     "save_figure",
+    "seeds_label",
     "smooth",
     "verdict",
 ]
@@ -224,3 +225,8 @@ def save_figure(fig: Any, path: str | Path) -> Path:
     with atomic_output(path) as tmp:
         fig.savefig(tmp, format="png")
     return path
+
+
+def seeds_label(n: int) -> str:
+    """``"1 seed"``, ``"2 seeds"``, ... for the figures' legends."""
+    return f"{n} seed" if n == 1 else f"{n} seeds"

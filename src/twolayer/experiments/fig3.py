@@ -37,6 +37,7 @@ from twolayer.experiments.analysis import (
     levels,
     matrix,
     save_figure,
+    seeds_label,
     smooth,
     verdict,
 )
@@ -154,7 +155,9 @@ def plot(rows: list[TrialRow], path: str | Path, *, smooth_window: int = 0) -> P
                     _, hi = smooth(x, hi, smooth_window)
                 else:
                     xs = x
-                ax.plot(100 * xs, mean, c=colour, lw=1.4, label=f"{name} ({len(seeds)} seeds)")
+                ax.plot(
+                    100 * xs, mean, c=colour, lw=1.4, label=f"{name} ({seeds_label(len(seeds))})"
+                )
                 ax.fill_between(100 * xs, lo, hi, color=colour, alpha=0.2, lw=0)
             ax.set_xlabel(f"sensor impairment [%] ({mode})")
             ax.set_ylabel(label)

@@ -34,6 +34,7 @@ from twolayer.experiments.analysis import (
     levels,
     matrix,
     save_figure,
+    seeds_label,
     verdict,
 )
 from twolayer.experiments.store import TrialRow
@@ -198,7 +199,9 @@ def plot(
                     continue
                 seeds, values = matrix(rows, exp, system, condition, "avg_steps")
                 mean, lo, hi = band(values)
-                text = f"{label}, {condition}" + (f" ({len(seeds)} seeds)" if ls == "-" else "")
+                text = f"{label}, {condition}" + (
+                    f" ({seeds_label(len(seeds))})" if ls == "-" else ""
+                )
                 ax.plot(x, mean, ls, c=colour, lw=1.4, label=text)
                 ax.fill_between(x, lo, hi, color=colour, alpha=alpha, lw=0)
         ax.axvline(0.5, c="k", lw=0.6, alpha=0.5)

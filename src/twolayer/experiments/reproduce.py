@@ -31,7 +31,14 @@ import numpy as np
 
 from twolayer.errors import InputError
 from twolayer.experiments import beyond, fig3, fig4
-from twolayer.experiments.analysis import Claim, band, interval, matrix, save_figure
+from twolayer.experiments.analysis import (
+    Claim,
+    band,
+    interval,
+    matrix,
+    save_figure,
+    seeds_label,
+)
 from twolayer.experiments.engine import (
     DaskExecutor,
     Executor,
@@ -306,7 +313,7 @@ def plot_training(rows: Sequence[TrialRow], path: Path) -> Path | None:
         seeds, y = matrix(train, "train", "rl", "train", metric)
         mean, lo, hi = band(y)
         x = np.arange(1, len(mean) + 1)
-        ax.plot(x, mean, "o-", c="C0", lw=1.4, ms=3, label=f"RL ({len(seeds)} seeds)")
+        ax.plot(x, mean, "o-", c="C0", lw=1.4, ms=3, label=f"RL ({seeds_label(len(seeds))})")
         ax.fill_between(x, lo, hi, color="C0", alpha=0.2, lw=0)
         ax.set_xlabel("training pass")
         ax.set_ylabel(label)
