@@ -422,3 +422,23 @@ def test_with_quarter_turns_the_planner_never_cuts_a_turn_short(world, event_mod
     turns = [len(x) for x in runs[:-1] if x[0] != Behaviour.FORWARD]
     assert turns, "the episode made no turn"
     assert all(n % hand.turn_ticks == 0 for n in turns)
+
+
+def test_the_reward_counts_are_those_of_the_per_tick_records(world, event_model, policy) -> None:
+    vectors, actions = policy
+    tables = QTables.initial(QConfig(epsilon=0.3))
+    res = run_episode(
+        world, None, event_model, vectors, actions, "rl", tables, ControllerConfig(),
+        start_pose=world.sample_pose(21, np.random.default_rng(2)),
+        rng=np.random.default_rng(3), max_ticks=1500, record=True,
+    )  # fmt: skip
+    given = res.rewards != 0
+    assert res.rewarded == int(given.sum()) > 0
+    right = 0
+    for t in range(1, res.ticks):
+        if given[t]:
+            expected = event_model.expected[res.behaviours[t], res.most_likely[t - 1]]
+            right += int((res.rewards[t] == 1) == (res.true_states[t] == expected))
+    first = int(given[0])
+    assert right <= res.rewarded_right <= right + first
+    assert 0 < res.rewarded_right <= res.rewarded

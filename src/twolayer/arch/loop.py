@@ -101,7 +101,10 @@ __all__ = [
 _C_BEH, _C_QS, _C_QA, _C_TICKS, _C_HITS, _C_AGE, _C_TURNED, _C_OVER = 0, 1, 2, 3, 4, 5, 6, 7
 # the particle tracker's pending ticks, their command and the last observation it used
 _C_PEND, _C_PL, _C_PR, _C_PO = 8, 9, 10, 11
-_C_SIZE = 12
+# the ticks with a reward, and those whose reward was right (+1 exactly when the true state
+# is the expected next state of the behaviour and the last most-likely state)
+_C_REWARDS, _C_RIGHT = 12, 13
+_C_SIZE = 14
 # kernel status
 _ST_BLOCK, _ST_EVENT, _ST_GOAL, _ST_TIMEOUT = 0, 1, 2, 3
 
@@ -123,6 +126,11 @@ class EpisodeResult(NamedTuple):
     """The true state of the start pose."""
     final_state: int
     """The true state after the last tick."""
+    rewarded: int = 0
+    """Ticks on which the tracker gave a reward (±1)."""
+    rewarded_right: int = 0
+    """Of those, the ticks whose reward was right: +1 exactly when the true state was the
+    expected next state of the active behaviour from the last most-likely state."""
     poses: np.ndarray | None = None
     """(T, 3): x [mm], y [mm], theta [rad]."""
     true_states: np.ndarray | None = None
@@ -455,6 +463,10 @@ def _tick_loop(
         true_state = int(state[S_STATE])
         if ml == true_state:
             cs[_C_HITS] += 1
+        if reward != 0:
+            cs[_C_REWARDS] += 1
+            if (reward == 1) == (true_state == tracker.expected[beh, old_ml]):
+                cs[_C_RIGHT] += 1
         run_on = hand.forward_overshoot if beh == 0 else hand.overshoot
         if macro:
             if age >= hand.turn_ticks:
@@ -950,6 +962,8 @@ def run_episode(
         hits=int(ep.cs[_C_HITS]),
         start_state=ep.start_state,
         final_state=final,
+        rewarded=int(ep.cs[_C_REWARDS]),
+        rewarded_right=int(ep.cs[_C_RIGHT]),
         **rec,
     )
 

@@ -652,10 +652,10 @@ def pf_step_nb(
                 pf[i, 0] = x0 + dx
                 pf[i, 1] = y0 + dy
             else:
-                x, y, keep = _collide(field, model, x0, y0, dx, dy, new_theta)
+                x, y, old_heading = _collide(field, model, x0, y0, dx, dy, new_theta)
                 pf[i, 0] = x
                 pf[i, 1] = y
-                if keep:
+                if old_heading:
                     new_theta = pf[i, 2]
         theta = new_theta
         pf[i, 2] = theta
@@ -833,9 +833,9 @@ def pf_step_reference(
         if kernels.field_at(pm.field, finv, x0 + dx, y0 + dy) >= params[_P_RING]:
             live[i, 0], live[i, 1] = x0 + dx, y0 + dy
             continue
-        x, y, keep = _collide_reference(pm.field, pm.model, x0, y0, dx, dy, new_theta[i])
+        x, y, old_heading = _collide_reference(pm.field, pm.model, x0, y0, dx, dy, new_theta[i])
         live[i, 0], live[i, 1] = x, y
-        if keep:
+        if old_heading:
             new_theta[i] = live[i, 2]
     live[:, 2] = new_theta
     if o < 0:

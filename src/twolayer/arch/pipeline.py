@@ -295,6 +295,8 @@ class StartOutcome:
         reached: whether the last attempt reached the goal.
         ticks: ticks of all attempts together.
         hits: ticks on which the most-likely state was the true state.
+        rewards: ticks on which the tracker gave a reward.
+        rewards_right: those whose reward was right (:class:`EpisodeResult`).
     """
 
     start: int
@@ -304,6 +306,8 @@ class StartOutcome:
     reached: bool
     ticks: int
     hits: int
+    rewards: int = 0
+    rewards_right: int = 0
 
 
 def run_starts(
@@ -345,18 +349,22 @@ def run_starts(
     for s in tqdm(chosen, desc=desc, unit="start", disable=not progress, leave=False):
         rng = np.random.default_rng(streams[s])
         pose = world.sample_pose(s, rng)
-        ticks = hits = failed = attempts = 0
+        ticks = hits = failed = attempts = rewards = right = 0
         reached = False
         while attempts <= max_restarts:
             attempts += 1
             res = controller.episode(world, faults, pose, rng, max_ticks=max_ticks, learn=learn)
             ticks += int(res.ticks)
             hits += int(res.hits)
+            rewards += int(res.rewarded)
+            right += int(res.rewarded_right)
             if res.reached_goal:
                 reached = True
                 break
             failed += 1
-        outcomes.append(StartOutcome(s, pose, attempts, failed, reached, ticks, hits))
+        outcomes.append(
+            StartOutcome(s, pose, attempts, failed, reached, ticks, hits, rewards, right)
+        )
     return outcomes
 
 

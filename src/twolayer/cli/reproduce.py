@@ -45,7 +45,11 @@ def register(groups: argparse._SubParsersAction) -> None:
     p.add_argument("--scheduler", metavar="ADDR", help="a Dask scheduler (tcp://host:8786)")
     p.add_argument("--quick", action="store_true", help="a reduced budget (under 2 minutes)")
     p.add_argument("--map", default="default", help="preset name or map file (default: default)")
-    p.add_argument("--profile", default="default", help="the system's profile (default: default)")
+    p.add_argument(
+        "--profile",
+        default="default",
+        help="the system: default (the best measured) or paper (as published); default: default",
+    )
     p.add_argument(
         "--smooth", type=at_least(0), default=0, help="moving mean over N points in the figures"
     )

@@ -85,3 +85,16 @@ register_profile(
         description="the package's current system (PipelineConfig.default)",
     )
 )
+
+register_profile(
+    Profile(
+        "paper",
+        full=lambda map, seed: PipelineConfig.paper(map=map, seed=seed),
+        quick=lambda map, seed: PipelineConfig.paper(map=map, seed=seed, quick=True),
+        description=(
+            "the system as Pyeatt & Howe publish it: belief over the learned model, one-step "
+            "Q-learning from fresh tables, incremental pruning with a high threshold "
+            "(PipelineConfig.paper)"
+        ),
+    )
+)

@@ -50,6 +50,7 @@ _ROWS = (
     ("success rate", "success_rate", "{:.3f}"),
     ("average steps to goal", "avg_steps", "{:.1f}"),
     ("localisation accuracy", "localisation_accuracy", "{:.3f}"),
+    ("rewards right", "reward_accuracy", "{:.3f}"),
 )
 
 

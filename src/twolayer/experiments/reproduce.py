@@ -433,14 +433,20 @@ def _summary_table(rows: Sequence[TrialRow]) -> list[str]:
         "Mean over the trials and the seeds [95 % band over seeds].",
         "",
         "| experiment | condition | system | seeds | trials | failures | avg steps | "
-        "success rate | localisation |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "success rate | localisation | rewards right |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     keys = sorted({(r.experiment, r.condition, r.system) for r in rows})
     for e, c, s in keys:
         sel = [r for r in rows if (r.experiment, r.condition, r.system) == (e, c, s)]
         cells = []
-        for metric in ("failures", "avg_steps", "success_rate", "localisation_accuracy"):
+        for metric in (
+            "failures",
+            "avg_steps",
+            "success_rate",
+            "localisation_accuracy",
+            "reward_accuracy",
+        ):
             _, y = matrix(sel, e, s, c, metric)
             cells.append(interval(np.nanmean(y, axis=1)).text())
         n_seeds = len({r.seed for r in sel})

@@ -89,6 +89,11 @@ class TrialMetrics:
     avg_steps: float
     success_rate: float
     localisation_accuracy: float
+    reward_accuracy: float = 0.0
+    """Fraction of the rewarded ticks whose reward was right (+1 exactly when the true state
+    became the expected next state); 0 when no reward was given."""
+    rewards: int = 0
+    """Rewarded ticks in the trial."""
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -99,6 +104,7 @@ class TrialMetrics:
         n = len(outcomes)
         ticks = sum(o.ticks for o in outcomes)
         successes = sum(1 for o in outcomes if o.reached)
+        rewards = sum(o.rewards for o in outcomes)
         return cls(
             failures=sum(o.failed_attempts for o in outcomes),
             successes=successes,
@@ -106,6 +112,8 @@ class TrialMetrics:
             avg_steps=ticks / n if n else 0.0,
             success_rate=successes / n if n else 0.0,
             localisation_accuracy=sum(o.hits for o in outcomes) / ticks if ticks else 0.0,
+            reward_accuracy=sum(o.rewards_right for o in outcomes) / rewards if rewards else 0.0,
+            rewards=rewards,
         )
 
 
