@@ -2,6 +2,10 @@
 
 Each command group lives in its own module and registers its sub-parsers through a
 ``register(subparsers)`` function; :func:`main` dispatches to the ``func`` each parser sets.
+:func:`main` imports only the module of the command given (a group module imports its
+heavy dependencies, numpy, scipy and numba, inside the commands that use them), so that
+``twolayer pomdp info`` does not load the simulator; ``--help`` and unknown commands build
+the whole parser.
 Any :class:`~twolayer.errors.InputError` (or a missing file) becomes one line on stderr and
 exit code 2; an interrupt exits 130 after the command has saved what it had.
 """
@@ -9,6 +13,7 @@ exit code 2; an interrupt exits 130 after the command has saved what it had.
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from collections.abc import Sequence
 from typing import NoReturn
@@ -26,12 +31,25 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from twolayer.cli import pomdp as pomdp_cli
-    from twolayer.cli import reproduce as reproduce_cli
-    from twolayer.cli import run as run_cli
-    from twolayer.cli import sim as sim_cli
+_MODULES = {
+    "run": "run",
+    "collect": "run",
+    "plan": "run",
+    "train": "run",
+    "evaluate": "run",
+    "sim": "sim",
+    "pomdp": "pomdp",
+    "reproduce": "reproduce",
+    "report": "reproduce",
+}
+"""The module of :mod:`twolayer.cli` that registers each top-level command."""
 
+_ORDER = ("run", "sim", "pomdp", "reproduce")
+"""The command modules in the order their commands are listed by ``--help``."""
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The ``twolayer`` parser; with ``only``, just the commands of the module ``only``."""
     parser = _Parser(
         prog="twolayer",
         description="Robust two-layer robot control: Khepera simulator, POMDP planner, RL.",
@@ -39,15 +57,26 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"twolayer {__version__}")
     groups = parser.add_subparsers(dest="group", metavar="COMMAND")
     groups.required = True
-    run_cli.register(groups)
-    sim_cli.register(groups)
-    pomdp_cli.register(groups)
-    reproduce_cli.register(groups)
+    for name in _ORDER if only is None else (only,):
+        importlib.import_module(f"twolayer.cli.{name}").register(groups)
     return parser
 
 
+def _command_module(argv: Sequence[str]) -> str | None:
+    """The module that registers the command in ``argv`` (None: help, version or unknown)."""
+    for token in argv:
+        if token == "--":
+            return None
+        if not token.startswith("-"):
+            return _MODULES.get(token)
+        if token in ("-h", "--help", "--version"):
+            return None
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(_command_module(argv))
     args = parser.parse_args(argv)
     try:
         code = args.func(args)

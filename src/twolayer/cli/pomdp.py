@@ -1,11 +1,16 @@
 """``twolayer pomdp ...``: inspect, solve, simulate and convert POMDP files.
 
 ``info`` prints sizes, storage and the reader's report; ``solve`` runs a registered solver
-and writes ``PREFIX.alpha`` (and ``PREFIX.pg`` when the solver gives a policy graph);
-``simulate`` evaluates a ``.alpha`` policy by Monte-Carlo runs; ``convert`` translates between
-the ``.POMDP`` text format (``.POMDP``/``.pomdp``, optionally ``.gz``) and the ``.npz`` archive,
-chosen by the output's extension. Bad input is an :class:`~twolayer.errors.InputError`, which
-:func:`twolayer.cli.main` prints on one line with exit code 2.
+and writes its policy (and ``PREFIX.pg`` when the solver gives a policy graph); ``simulate``
+evaluates a policy by Monte-Carlo runs; ``convert`` translates a model between the
+``.POMDP`` text format (``.POMDP``/``.pomdp``, optionally ``.gz``) and the ``.npz`` archive,
+or a policy between ``.alpha`` (pomdp-solve), ``.policy`` (APPL's XML, pomdpsol's output)
+and ``.npz``. Formats are chosen by the file names' suffixes. Bad input is an
+:class:`~twolayer.errors.InputError`, which :func:`twolayer.cli.main` prints on one line with
+exit code 2.
+
+numpy, scipy and numba are imported inside the commands (``pomdp info`` of a small dense
+model loads neither scipy nor numba), so that the command line starts quickly.
 """
 
 from __future__ import annotations
@@ -15,23 +20,13 @@ import json
 import sys
 import warnings
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from twolayer.cli._args import at_least, positive_number
 from twolayer.errors import InputError
-from twolayer.pomdp import POMDP, make_solver
-from twolayer.pomdp.evaluate import evaluate
-from twolayer.pomdp.io import (
-    ProbabilityNormalisedWarning,
-    read_alpha,
-    read_pomdp,
-    save_npz,
-    write_alpha,
-    write_pg,
-    write_pomdp,
-)
+
+if TYPE_CHECKING:
+    from twolayer.pomdp import POMDP
 
 __all__ = ["METHODS", "register"]
 
@@ -39,10 +34,15 @@ METHODS = ("enum", "witness", "incprune", "pbvi", "perseus", "sarsop", "qmdp", "
 """The solver names ``--method`` accepts (each registered in :mod:`twolayer.pomdp.solvers`)."""
 
 _TEXT_SUFFIXES = (".pomdp", ".pomdp.gz")
+_POLICY_SUFFIXES = (".alpha", ".policy", ".npz")
+"""As :data:`twolayer.pomdp.io.POLICY_SUFFIXES` (repeated so that ``--help`` imports no
+numpy; a test holds them equal)."""
 
 
 def _read(path: str) -> tuple[POMDP, list[warnings.WarningMessage]]:
     """The model at ``path`` and the warnings the reader gave."""
+    from twolayer.pomdp.io import read_pomdp
+
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         model = read_pomdp(path)
@@ -67,6 +67,10 @@ def _default_prefix(path: str) -> str:
 
 
 def _info(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from twolayer.pomdp.io import ProbabilityNormalisedWarning
+
     model, caught = _read(args.file)
     normalised: list[str] = []
     other: list[str] = []
@@ -118,7 +122,33 @@ def _info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _writable(path: Path) -> None:
+    """Refuse, before any work, an output whose folder does not exist or is not a folder."""
+    parent = path.parent
+    if not parent.is_dir():
+        why = "is not a folder" if parent.exists() else "does not exist"
+        raise InputError(f"cannot write {path}: {parent} {why}")
+    if path.is_dir():
+        raise InputError(f"cannot write {path}: it is a folder")
+
+
+def _policy_outputs(args: argparse.Namespace, n_states: int) -> tuple[Path, Path]:
+    """The policy file and the ``.pg`` file that ``solve`` writes."""
+    from twolayer.pomdp.io import default_policy_suffix, policy_suffix
+
+    out = args.output if args.output is not None else _default_prefix(args.file)
+    suffix = policy_suffix(out)
+    if suffix is None:
+        prefix, suffix = out, default_policy_suffix(n_states)
+    else:
+        prefix = out[: -len(suffix)]
+    return Path(prefix + suffix), Path(prefix + ".pg")
+
+
 def _solve(args: argparse.Namespace) -> int:
+    from twolayer.pomdp import make_solver
+    from twolayer.pomdp.io import write_pg, write_policy
+
     model = _read_reporting(args.file)
     solver = make_solver(
         args.method,
@@ -128,13 +158,14 @@ def _solve(args: argparse.Namespace) -> int:
         initial=args.initial,
         monotone=args.monotone,
     )
+    policy_path, graph_path = _policy_outputs(args, model.n_states)
+    _writable(policy_path)
     solution = solver.solve(model)
-    prefix = args.output if args.output is not None else _default_prefix(args.file)
-    written = [f"{prefix}.alpha"]
-    write_alpha(solution.policy, written[0])
+    written = [str(policy_path)]
+    write_policy(solution.policy, policy_path, model=Path(args.file).name)
     if solution.graph is not None:
-        written.append(f"{prefix}.pg")
-        write_pg(solution.graph, written[1])
+        written.append(str(graph_path))
+        write_pg(solution.graph, graph_path)
     stats = solution.stats
     result = {
         "vectors": len(solution.policy),
@@ -161,8 +192,23 @@ def _solve(args: argparse.Namespace) -> int:
 
 
 def _simulate(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from twolayer.pomdp.evaluate import evaluate
+    from twolayer.pomdp.io import read_policy
+
     model = _read_reporting(args.file)
-    policy = read_alpha(args.policy)
+    policy = read_policy(args.policy)
+    if policy.n_states != model.n_states:
+        raise InputError(
+            f"{args.policy}: the policy's vectors have {policy.n_states} entries, "
+            f"the model {args.file} has {model.n_states} states"
+        )
+    if int(policy.actions.max()) >= model.n_actions:
+        raise InputError(
+            f"{args.policy}: the policy uses action {int(policy.actions.max())}, "
+            f"the model {args.file} has actions 0..{model.n_actions - 1}"
+        )
     ev = evaluate(
         model, policy, runs=args.runs, steps=args.steps, rng=np.random.default_rng(args.seed)
     )
@@ -188,9 +234,30 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _is_policy_file(path: str) -> bool:
+    from twolayer.pomdp.io.npz import is_policy_npz
+
+    lower = path.lower()
+    if lower.endswith((".alpha", ".policy")):
+        return True
+    return lower.endswith(".npz") and Path(path).is_file() and is_policy_npz(path)
+
+
 def _convert(args: argparse.Namespace) -> int:
+    from twolayer.pomdp.io import read_policy, save_npz, write_policy, write_pomdp
+
     out = args.output
     lower = out.lower()
+    _writable(Path(out))
+    if _is_policy_file(args.input):
+        if not lower.endswith(_POLICY_SUFFIXES):
+            raise InputError(
+                f"{out}: unknown policy format; use {', '.join(_POLICY_SUFFIXES)} (any case)"
+            )
+        policy = read_policy(args.input)
+        write_policy(policy, out, model=args.model or "")
+        print(f"wrote {out} ({len(policy)} vectors over {policy.n_states} states)")
+        return 0
     if lower.endswith(".npz"):
         model = _read_reporting(args.input)
         save_npz(model, out)
@@ -225,9 +292,12 @@ def register(groups: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser(
         "solve",
-        help="solve a model and write PREFIX.alpha (and PREFIX.pg)",
-        description="Solve FILE with a registered solver; write PREFIX.alpha and, when the "
-        "solver yields a policy graph, PREFIX.pg. Only the options given are passed on.",
+        help="solve a model and write its policy (and PREFIX.pg)",
+        description="Solve FILE with a registered solver; write the policy and, when the "
+        "solver yields a policy graph, PREFIX.pg. The policy's format follows the suffix of "
+        "-o: .alpha (pomdp-solve), .policy (APPL/pomdpsol XML) or .npz (binary); a PREFIX "
+        "without one gets .alpha up to 2000 states and .npz above. Only the options given are "
+        "passed on.",
     )
     p.add_argument("file", metavar="FILE")
     p.add_argument("--method", required=True, choices=METHODS, help="the solver")
@@ -246,19 +316,22 @@ def register(groups: argparse._SubParsersAction) -> None:
         help="exact solvers (with --initial blind): keep each input, never lose value",
     )
     p.add_argument(
-        "-o", "--output", metavar="PREFIX", help="output prefix (default: FILE's stem, here)"
+        "-o",
+        "--output",
+        metavar="PREFIX",
+        help="output file (.alpha, .policy, .npz) or prefix (default: FILE's stem, here)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_solve)
 
     p = sub.add_parser(
         "simulate",
-        help="Monte-Carlo return of a .alpha policy",
+        help="Monte-Carlo return of a policy (.alpha, .policy or .npz)",
         description="Simulate runs from the start belief, acting by the alpha vectors and "
         "tracking the belief; print the mean discounted return with its 95 %% CI.",
     )
     p.add_argument("file", metavar="FILE")
-    p.add_argument("policy", metavar="POLICY.alpha")
+    p.add_argument("policy", metavar="POLICY", help=".alpha, .policy or .npz policy")
     p.add_argument("--runs", type=_positive_int, default=1000, help="runs (default 1000)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument(
@@ -271,10 +344,15 @@ def register(groups: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser(
         "convert",
-        help="convert between .POMDP text and .npz",
-        description="Read IN (.POMDP, .POMDP.gz or .npz) and write OUT in the format its "
-        "extension names: .npz (the arrays, dense or sparse as loaded) or .POMDP / .POMDP.gz.",
+        help="convert a model (.POMDP, .npz) or a policy (.alpha, .policy, .npz)",
+        description="Read IN and write OUT in the format its extension names. A model "
+        "(.POMDP, .POMDP.gz or .npz) goes to .npz (the arrays, dense or sparse as loaded) or "
+        ".POMDP / .POMDP.gz; a policy (.alpha, .policy, or a policy .npz) goes to .alpha, "
+        ".policy (APPL's XML, read by pomdpsim) or .npz.",
     )
     p.add_argument("input", metavar="IN")
     p.add_argument("output", metavar="OUT")
+    p.add_argument(
+        "--model", metavar="NAME", help="model file name recorded in a .policy (default: none)"
+    )
     p.set_defaults(func=_convert)

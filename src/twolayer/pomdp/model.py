@@ -15,18 +15,28 @@ A *dense* model stores ``T`` as an ``(A, S, S)`` and ``O`` as an ``(A, S, Z)`` f
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeAlias
 
 import numpy as np
-import scipy.sparse as sp
 
 from twolayer.errors import InputError
 
+if TYPE_CHECKING:
+    import scipy.sparse as sp
+
 __all__ = ["POMDP", "ROW_TOLERANCE", "Matrix", "ModelError"]
 
-Matrix = np.ndarray | sp.csr_array
+Matrix: TypeAlias = "np.ndarray | sp.csr_array"
 """One action's transition or observation matrix, dense or sparse."""
+
+
+def _issparse(m: Any) -> bool:
+    """``scipy.sparse.issparse(m)``, without importing scipy: a dense model never needs it,
+    and nothing can be sparse before scipy.sparse is loaded."""
+    module = sys.modules.get("scipy.sparse")
+    return module is not None and bool(module.issparse(m))
 
 ROW_TOLERANCE = 1e-5
 """How far a probability row may sum from 1 and still be valid."""
@@ -45,6 +55,8 @@ def _as_stack(matrices: Any, n_rows: int, n_cols: int, what: str) -> np.ndarray 
         if arr.ndim != 3 or arr.shape[1:] != (n_rows, n_cols):
             raise ModelError(f"{what} has shape {arr.shape}, expected (A, {n_rows}, {n_cols})")
         return arr
+    import scipy.sparse as sp
+
     out = []
     for m in matrices:
         if sp.issparse(m):
@@ -62,11 +74,11 @@ def _as_stack(matrices: Any, n_rows: int, n_cols: int, what: str) -> np.ndarray 
 def _check_rows(stack: np.ndarray | tuple, what: str, row_name: str) -> None:
     for a in range(len(stack)):
         m = stack[a]
-        data = m.data if sp.issparse(m) else m
+        data = m.data if _issparse(m) else m
         if not np.all(np.isfinite(data)):
             raise ModelError(f"{what}[{a}] contains NaN or infinity")
         if np.any(data < 0.0):
-            bad = np.argwhere(m.toarray() < 0.0 if sp.issparse(m) else m < 0.0)[0]
+            bad = np.argwhere(m.toarray() < 0.0 if _issparse(m) else m < 0.0)[0]
             raise ModelError(f"{what}[action {a}, {row_name} {bad[0]}] has a negative entry")
         sums = np.asarray(m.sum(axis=1)).ravel()
         off = np.flatnonzero(np.abs(sums - 1.0) > ROW_TOLERANCE)
@@ -206,6 +218,8 @@ class POMDP:
         """This model with per-action CSR matrices."""
         if self.is_sparse:
             return self
+        import scipy.sparse as sp
+
         T = tuple(sp.csr_array(m) for m in self.T)
         O = tuple(sp.csr_array(m) for m in self.O)
         return self.replace(T=T, O=O)
@@ -244,8 +258,8 @@ class POMDP:
             return False
         for mine, theirs in ((self.T, other.T), (self.O, other.O)):
             for a in range(self.n_actions):
-                x = mine[a].toarray() if sp.issparse(mine[a]) else np.asarray(mine[a])
-                y = theirs[a].toarray() if sp.issparse(theirs[a]) else np.asarray(theirs[a])
+                x = mine[a].toarray() if _issparse(mine[a]) else np.asarray(mine[a])
+                y = theirs[a].toarray() if _issparse(theirs[a]) else np.asarray(theirs[a])
                 if not np.allclose(x, y, atol=atol, rtol=rtol):
                     return False
         return True

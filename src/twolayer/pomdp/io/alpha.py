@@ -91,8 +91,12 @@ def format_alpha(policy: AlphaVectorPolicy) -> str:
 
 
 def write_alpha(policy: AlphaVectorPolicy, path: str | Path) -> None:
-    """Write ``policy`` to ``path`` in pomdp-solve's ``.alpha`` format."""
-    Path(path).write_text(format_alpha(policy))
+    """Write ``policy`` to ``path`` in pomdp-solve's ``.alpha`` format (the same text as
+    :func:`format_alpha`, one vector at a time, so that a large policy is never held twice
+    as text)."""
+    with Path(path).open("w") as fh:
+        for k, (a, v) in enumerate(zip(policy.actions.tolist(), policy.vectors, strict=True)):
+            fh.write(("\n" if k else "") + f"{a}\n" + " ".join(map(repr, v.tolist())) + "\n")
 
 
 def write_pg(graph: PolicyGraph, path: str | Path) -> None:

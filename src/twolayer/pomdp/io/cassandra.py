@@ -37,12 +37,15 @@ import zlib
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
 
 from twolayer.errors import InputError
-from twolayer.pomdp.model import POMDP, ROW_TOLERANCE, ModelError
+from twolayer.pomdp.model import _DENSE_LIMIT, POMDP, ROW_TOLERANCE, ModelError
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 __all__ = [
     "NormalisedRow",
@@ -882,7 +885,15 @@ def _start(raw: _Raw, tok: _Tokens, normalised: list) -> np.ndarray:
     return start
 
 
+def _dense(table: _Table, n_a: int, n_rows: int, n_cols: int) -> np.ndarray:
+    out = np.zeros((n_a, n_rows, n_cols))
+    out[table.a, table.row, table.col] = table.p
+    return out
+
+
 def _csr(table: _Table, n_a: int, n_rows: int, n_cols: int) -> tuple[sp.csr_array, ...]:
+    import scipy.sparse as sp
+
     out = []
     bounds = np.searchsorted(table.a, np.arange(n_a + 1))
     for a in range(n_a):
@@ -965,10 +976,13 @@ def _build(raw: _Raw, tok: _Tokens) -> POMDP:
             ),
             stacklevel=4,
         )
+    # The storage that POMDP.from_arrays would choose, built directly: a small model never
+    # passes through scipy.sparse (which takes longer to import than the file to read).
+    stack = _dense if n_s <= _DENSE_LIMIT else _csr
     try:
         return POMDP.from_arrays(
-            _csr(T, n_a, n_s, n_s),
-            _csr(O, n_a, n_s, n_z),
+            stack(T, n_a, n_s, n_s),
+            stack(O, n_a, n_s, n_z),
             R,
             raw.discount,
             start,
@@ -1042,6 +1056,8 @@ def _check_names(names: tuple[str, ...], prefix: str, what: str) -> str:
 
 
 def _rows(kind: str, matrices: tuple | np.ndarray, out: list[str]) -> None:
+    import scipy.sparse as sp
+
     for a in range(len(matrices)):
         m = sp.csr_array(matrices[a])
         n_rows, n_cols = m.shape

@@ -13,15 +13,21 @@ from __future__ import annotations
 import zipfile
 from pathlib import Path
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import scipy.sparse as sp
 
 from twolayer.errors import InputError
 from twolayer.pomdp.model import POMDP
+from twolayer.pomdp.policy import AlphaVectorPolicy
 
-__all__ = ["load_npz", "save_npz"]
+if TYPE_CHECKING:
+    import scipy.sparse as sp
+
+__all__ = ["is_policy_npz", "load_npz", "load_policy_npz", "save_npz", "save_policy_npz"]
 
 _FORMAT = "twolayer-pomdp-1"
+_POLICY_FORMAT = "twolayer-policy-1"
 
 
 def save_npz(model: POMDP, path: str | Path) -> None:
@@ -37,6 +43,8 @@ def save_npz(model: POMDP, path: str | Path) -> None:
         "sparse": np.array(model.is_sparse),
     }
     if model.is_sparse:
+        import scipy.sparse as sp
+
         for kind, stack in (("T", model.T), ("O", model.O)):
             mats = [sp.csr_array(m) for m in stack]
             arrays[f"{kind}_shape"] = np.array(mats[0].shape, dtype=np.int64)
@@ -51,6 +59,8 @@ def save_npz(model: POMDP, path: str | Path) -> None:
 
 
 def _unstack(z: dict[str, np.ndarray], kind: str) -> tuple[sp.csr_array, ...]:
+    import scipy.sparse as sp
+
     shape = tuple(int(x) for x in z[f"{kind}_shape"])
     indptr = z[f"{kind}_indptr"]
     indices, data = z[f"{kind}_indices"], z[f"{kind}_data"]
@@ -67,15 +77,21 @@ def _unstack(z: dict[str, np.ndarray], kind: str) -> tuple[sp.csr_array, ...]:
     return tuple(out)
 
 
+def _load(path: Path, what: str) -> dict[str, np.ndarray]:
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            return {k: npz[k] for k in npz.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise InputError(f"not a readable .npz {what} ({exc})", path=str(path)) from exc
+
+
 def load_npz(path: str | Path) -> POMDP:
     """The model saved by :func:`save_npz` at ``path``."""
     path = Path(path)
+    z = _load(path, "model")
     try:
-        with np.load(path, allow_pickle=False) as npz:
-            z = {k: npz[k] for k in npz.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise InputError(f"not a readable .npz model ({exc})", path=str(path)) from exc
-    try:
+        if str(z["format"]) == _POLICY_FORMAT:
+            raise InputError("this .npz holds a policy, not a model", path=str(path))
         if str(z["format"]) != _FORMAT:
             raise InputError(f"unknown .npz model format {str(z['format'])!r}", path=str(path))
         if bool(z["sparse"]):
@@ -101,3 +117,46 @@ def load_npz(path: str | Path) -> POMDP:
         raise
     except (ValueError, TypeError, IndexError) as exc:
         raise InputError(f"inconsistent .npz model ({exc})", path=str(path)) from exc
+
+
+def save_policy_npz(policy: AlphaVectorPolicy, path: str | Path) -> None:
+    """Write ``policy``'s vectors and actions to ``path`` (an uncompressed ``.npz``)."""
+    with Path(path).open("wb") as fh:
+        np.savez(
+            fh,
+            format=np.array(_POLICY_FORMAT),
+            vectors=policy.vectors,
+            actions=policy.actions,
+        )
+
+
+def is_policy_npz(path: str | Path) -> bool:
+    """Whether ``path`` is a ``.npz`` archive written by :func:`save_policy_npz`."""
+    try:
+        with np.load(Path(path), allow_pickle=False) as npz:
+            return "format" in npz.files and str(npz["format"]) == _POLICY_FORMAT
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError):
+        return False
+
+
+def load_policy_npz(path: str | Path) -> AlphaVectorPolicy:
+    """The policy saved by :func:`save_policy_npz` at ``path``."""
+    path = Path(path)
+    z = _load(path, "policy")
+    try:
+        if str(z["format"]) == _FORMAT:
+            raise InputError("this .npz holds a model, not a policy", path=str(path))
+        if str(z["format"]) != _POLICY_FORMAT:
+            raise InputError(f"unknown .npz policy format {str(z['format'])!r}", path=str(path))
+        vectors, actions = z["vectors"], z["actions"]
+        if vectors.ndim != 2 or not np.issubdtype(vectors.dtype, np.floating):
+            raise InputError(f"vectors of shape {vectors.shape} and type {vectors.dtype}")
+        if not np.issubdtype(actions.dtype, np.integer) or np.any(actions < 0):
+            raise InputError("actions must be non-negative integers")
+        return AlphaVectorPolicy(vectors, actions)
+    except KeyError as exc:
+        raise InputError(f"the .npz policy lacks the array {exc}", path=str(path)) from exc
+    except InputError as exc:
+        if exc.path is None:
+            raise InputError(exc.message, path=str(path)) from exc
+        raise

@@ -176,19 +176,74 @@ def blind_lower_bound(
     """(A, S) vectors ``α_a = R[a] + γ T[a] α_a`` (repeat ``a`` forever): a lower bound.
 
     Iterated from ``min_s R[a, s] / (1 − γ)``, which is below the blind value, so every sweep
-    is itself a valid lower bound and stopping early is safe.
+    is itself a valid lower bound and stopping early is safe. The sweeps run in a numba
+    kernel over the stacked transitions, 64 at a time between looks at ``deadline``
+    (:func:`blind_sweeps_reference` is its plain-NumPy reference).
     """
     _require_discounted(pm, "the blind-policy bound")
     g = pm.discount
     alpha = np.repeat((pm.R.min(axis=1) / (1.0 - g))[:, None], pm.n_states, axis=1)
-    for _ in range(max_sweeps):
-        new = np.stack([pm.R[a] + g * (pm.T[a] @ alpha[a]) for a in range(pm.n_actions)])
-        delta = float(np.max(np.abs(new - alpha)))
-        alpha = new
-        if delta * g / (1.0 - g) < tol:
+    done = 0
+    while done < max_sweeps:
+        chunk = min(64, max_sweeps - done)
+        alpha, sweeps, converged = _blind_kernel(
+            pm.t_indptr, pm.t_indices, pm.t_data, pm.R, alpha, g, tol, chunk
+        )
+        done += sweeps
+        if converged:
             break
         if deadline is not None and time.perf_counter() > deadline:
             break
+    return alpha
+
+
+@numba.njit(cache=True)
+def _blind_kernel(
+    indptr: np.ndarray,
+    indices: np.ndarray,
+    data: np.ndarray,
+    rew: np.ndarray,
+    alpha: np.ndarray,
+    discount: float,
+    tol: float,
+    max_sweeps: int,
+) -> tuple[np.ndarray, int, bool]:
+    """Up to ``max_sweeps`` sweeps ``α_a ← R[a] + γ T[a] α_a``, stopping after the first whose
+    largest change ``δ`` has ``δ γ / (1 − γ) < tol``; returns ``(α, sweeps, stopped so)``.
+
+    Row ``s`` of the stacked CSR ``[T[0] | ... ]`` holds ``T[a][s, s']`` at column
+    ``a·S + s'`` in ascending order, so each ``T[a][s] . α_a`` is summed in the order of the
+    per-action CSR product.
+    """
+    n_a, n_s = rew.shape
+    acc = np.zeros(n_a)
+    sweeps = 0
+    while sweeps < max_sweeps:
+        new = np.empty((n_a, n_s))
+        delta = 0.0
+        for s in range(n_s):
+            acc[:] = 0.0
+            for j in range(indptr[s], indptr[s + 1]):
+                a = indices[j] // n_s
+                acc[a] += data[j] * alpha[a, indices[j] - a * n_s]
+            for a in range(n_a):
+                v = rew[a, s] + discount * acc[a]
+                new[a, s] = v
+                d = abs(v - alpha[a, s])
+                if d > delta:
+                    delta = d
+        alpha = new
+        sweeps += 1
+        if delta * discount / (1.0 - discount) < tol:
+            return alpha, sweeps, True
+    return alpha, sweeps, False
+
+
+def blind_sweeps_reference(pm: PointModel, alpha: np.ndarray, sweeps: int) -> np.ndarray:
+    """``sweeps`` sweeps ``α_a ← R[a] + γ T[a] α_a`` with scipy's products (the oracle of
+    :func:`_blind_kernel`)."""
+    for _ in range(sweeps):
+        alpha = np.stack([pm.R[a] + pm.discount * (pm.T[a] @ alpha[a]) for a in range(pm.n_actions)])
     return alpha
 
 
@@ -1214,7 +1269,10 @@ class Lookahead:
         states = cols[keep] - lo
         pred = vals[keep]
         probs = pred @ pm.O[action, states, :]
-        o = int(rng.choice(probs.shape[0], p=probs / probs.sum()))
+        # rng.choice(Z, p=probs / probs.sum()) without its checks: the same draw.
+        cdf = (probs / probs.sum()).cumsum()
+        cdf /= cdf[-1]
+        o = int(cdf.searchsorted(rng.random(), side="right"))
         mass = pred * pm.O[action, states, o]
         pos = mass > 0.0
         return o, states[pos], mass[pos] / mass[pos].sum()

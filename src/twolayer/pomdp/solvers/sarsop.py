@@ -194,7 +194,11 @@ class _Search:
                 break
             k = int(np.argmax(b_val @ al.vt[b_idx, : al.k]))
             _, n_idx, n_val = self.look.sample_child(b_idx, b_val, int(al.actions[k]), rng)
-            if np.array_equal(n_idx, b_idx) and np.allclose(n_val, b_val, rtol=0, atol=1e-12):
+            if (
+                n_idx.shape == b_idx.shape
+                and bool(np.all(n_idx == b_idx))
+                and float(np.max(np.abs(n_val - b_val))) <= 1e-12
+            ):
                 break
             b_idx, b_val = n_idx, n_val
             path.append((b_idx, b_val))
