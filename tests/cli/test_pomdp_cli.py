@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from twolayer.cli import main
-from twolayer.pomdp.io import read_alpha, read_pomdp
+from twolayer.pomdp.io import read_alpha, read_policy, read_pomdp
 
 TIGER = """\
 discount: 0.95
@@ -142,6 +142,7 @@ def test_simulate_refuses_a_policy_of_the_wrong_size(
     Path("p.alpha").write_text("0\n0.0 0.0 0.0\n")
     code, _, err = run(capsys, "pomdp", "simulate", str(tiger), "p.alpha")
     assert code == 2 and "3 entries" in err
+    assert err.startswith("twolayer: error: p.alpha: ")
 
 
 def test_convert_goes_to_npz_and_back_without_loss(
@@ -198,3 +199,54 @@ def test_solve_takes_a_blind_start_and_monotone_iteration(
     code, _, err = run(capsys, *argv)
     assert code == 2
     assert "does not take option(s) initial" in err
+
+
+def test_solve_writes_the_format_that_the_output_suffix_names(
+    tiger: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    for name in ("p.policy", "p.npz", "p.ALPHA"):
+        code, out, _ = run(capsys, "pomdp", "solve", str(tiger), "--method", "fib", "-o", name)
+        assert code == 0 and f"wrote         {name}" in out
+    xml = read_policy(Path("p.policy"))
+    np.testing.assert_array_equal(read_policy(Path("p.npz")).vectors, xml.vectors)
+    np.testing.assert_array_equal(read_policy(Path("p.ALPHA")).vectors, xml.vectors)
+    assert 'model="tiger.95.POMDP"' in Path("p.policy").read_text()
+
+
+def test_solve_refuses_an_output_through_a_file_before_solving(
+    tiger: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, out, err = run(capsys, "pomdp", "solve", str(tiger), "--method", "fib", "-o", "x/p")
+    assert code == 2 and out == ""
+    assert err == "twolayer: error: cannot write x/p.alpha: x does not exist\n"
+    Path("f").write_text("")
+    code, _, err = run(capsys, "pomdp", "solve", str(tiger), "--method", "fib", "-o", "f/p")
+    assert code == 2 and "f is not a folder" in err
+
+
+def test_a_policy_converts_between_alpha_policy_and_npz_and_simulates_from_each(
+    tiger: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    Path("p.alpha").write_text("0\n0.0 0.0\n\n2\n-60.0 12.0\n\n1\n12.0 -60.0\n")
+    assert run(capsys, "pomdp", "convert", "p.alpha", "p.policy", "--model", "t.POMDP")[0] == 0
+    assert run(capsys, "pomdp", "convert", "p.policy", "p.npz")[0] == 0
+    assert run(capsys, "pomdp", "convert", "p.npz", "back.alpha")[0] == 0
+    assert Path("back.alpha").read_text() == Path("p.alpha").read_text()
+    results = []
+    for name in ("p.alpha", "p.policy", "p.npz"):
+        argv = ["pomdp", "simulate", str(tiger), name, "--runs", "30", "--json"]
+        code, out, _ = run(capsys, *argv)
+        assert code == 0
+        results.append(last_json(out))
+    assert results[0] == results[1] == results[2]
+    code, _, err = run(capsys, "pomdp", "convert", "p.alpha", "p.POMDP")
+    assert code == 2 and "unknown policy format" in err
+
+
+def test_simulate_names_the_policy_file_whose_actions_the_model_lacks(
+    tiger: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    Path("p.alpha").write_text("5\n0.0 0.0\n")
+    code, _, err = run(capsys, "pomdp", "simulate", str(tiger), "p.alpha")
+    assert code == 2
+    assert err.startswith("twolayer: error: p.alpha: the policy uses action 5")

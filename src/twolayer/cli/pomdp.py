@@ -139,10 +139,8 @@ def _policy_outputs(args: argparse.Namespace, n_states: int) -> tuple[Path, Path
     out = args.output if args.output is not None else _default_prefix(args.file)
     suffix = policy_suffix(out)
     if suffix is None:
-        prefix, suffix = out, default_policy_suffix(n_states)
-    else:
-        prefix = out[: -len(suffix)]
-    return Path(prefix + suffix), Path(prefix + ".pg")
+        return Path(out + default_policy_suffix(n_states)), Path(out + ".pg")
+    return Path(out), Path(out[: -len(suffix)] + ".pg")
 
 
 def _solve(args: argparse.Namespace) -> int:
