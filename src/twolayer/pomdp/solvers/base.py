@@ -96,12 +96,24 @@ def register(name: str) -> Callable[[_S], _S]:
     return deco
 
 
-_SOLVER_MODULES = ("baselines", "enumeration", "incprune", "pbvi", "perseus", "sarsop", "witness")
-"""The modules under :mod:`twolayer.pomdp.solvers` that register solvers."""
+_SOLVER_MODULES = {
+    "enum": "enumeration",
+    "fib": "baselines",
+    "incprune": "incprune",
+    "pbvi": "pbvi",
+    "perseus": "perseus",
+    "qmdp": "baselines",
+    "sarsop": "sarsop",
+    "witness": "witness",
+}
+"""The module under :mod:`twolayer.pomdp.solvers` that registers each solver name (a test
+holds it equal to the registry)."""
 
 
-def _load_solvers() -> None:
-    for module in _SOLVER_MODULES:
+def _load_solvers(names: tuple[str, ...] | None = None) -> None:
+    """Import the modules that register ``names`` (``None``: every solver)."""
+    wanted = _SOLVER_MODULES if names is None else {n: _SOLVER_MODULES[n] for n in names}
+    for module in sorted(set(wanted.values())):
         importlib.import_module(f"twolayer.pomdp.solvers.{module}")
 
 
@@ -112,10 +124,16 @@ def solver_names() -> list[str]:
 
 
 def make_solver(name: str, **options: Any) -> Solver:
-    """Build the solver ``name`` with the given options; ``None`` options are left default."""
-    names = solver_names()
+    """Build the solver ``name`` with the given options; ``None`` options are left default.
+
+    Only the module of ``name`` is imported (a SARSOP solve does not load the LP backend).
+    """
+    if name in _SOLVER_MODULES:
+        _load_solvers((name,))
     if name not in REGISTRY:
-        raise InputError(f"unknown solver {name!r}; choose one of {', '.join(names)}")
+        names = solver_names()
+        if name not in REGISTRY:
+            raise InputError(f"unknown solver {name!r}; choose one of {', '.join(names)}")
     cls = REGISTRY[name]
     fields = {f.name for f in dataclasses.fields(cls)}
     given = {k: v for k, v in options.items() if v is not None}
