@@ -68,14 +68,18 @@ def test_the_written_document_has_pomdpsols_layout_and_reads_back_bit_for_bit() 
 @pytest.mark.parametrize(
     ("change", "line", "message"),
     [
-        (("-81.5975 3.01448 </Vector>", "-81.5975 </Vector>"), 4, "has 1 values, vectorLength is 2"),
+        (
+            ("-81.5975 3.01448 </Vector>", "-81.5975 </Vector>"),
+            4,
+            "has 1 values, vectorLength is 2",
+        ),
         (('action="1"', 'action="x"'), 5, "action='x' is not a whole number"),
         (('numVectors="3"', 'numVectors="4"'), 1, "numVectors is 4 but the file has 3"),
         (('numObsValue="1"', 'numObsValue="3"'), 3, "factored (MOMDP) model"),
         (("<Entry>1 19.3713", "<Entry>7 19.3713"), 6, "state 7 is out of range"),
         (("3.01448 -81.5975", "3.01448 -8x"), 5, "bad value in <Vector>"),
         (("</AlphaVector> </Policy>", "</AlphaVector>"), 8, "not well-formed XML"),
-        (("<Vector action=\"0\"", "<Row action=\"0\""), 4, "unexpected <Row>"),
+        (('<Vector action="0"', '<Row action="0"'), 4, "unexpected <Row>"),
     ],
 )
 def test_a_malformed_policy_document_names_its_line(

@@ -38,6 +38,7 @@ def _issparse(m: Any) -> bool:
     module = sys.modules.get("scipy.sparse")
     return module is not None and bool(module.issparse(m))
 
+
 ROW_TOLERANCE = 1e-5
 """How far a probability row may sum from 1 and still be valid."""
 

@@ -243,7 +243,9 @@ def blind_sweeps_reference(pm: PointModel, alpha: np.ndarray, sweeps: int) -> np
     """``sweeps`` sweeps ``α_a ← R[a] + γ T[a] α_a`` with scipy's products (the oracle of
     :func:`_blind_kernel`)."""
     for _ in range(sweeps):
-        alpha = np.stack([pm.R[a] + pm.discount * (pm.T[a] @ alpha[a]) for a in range(pm.n_actions)])
+        alpha = np.stack(
+            [pm.R[a] + pm.discount * (pm.T[a] @ alpha[a]) for a in range(pm.n_actions)]
+        )
     return alpha
 
 
