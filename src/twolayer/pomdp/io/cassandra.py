@@ -79,6 +79,8 @@ _NUMBER_CHARS = frozenset("0123456789.eE+-")
 _NOT_NUMBER = str.maketrans("", "", "0123456789.eE+-")
 _TOKEN = re.compile(r"[^\s:]+|:")
 _COMMENT = re.compile(r"#[^\n]*")
+_CHUNK = 1 << 20
+"""Characters of text tokenised at a time (the chunk then runs on to the end of its line)."""
 
 
 class POMDPFormatError(InputError):
@@ -134,10 +136,26 @@ class _Tokens:
             text = text.replace("\r\n", "\n").replace("\r", "\n")
         self.text = text
         self.path = path
-        words = _COMMENT.sub("", text).replace(":", " : ").split()
+        # Split a megabyte of lines at a time and keep one string object per distinct token:
+        # a large file repeats few distinct words (RockSample_7_8: 3.3 million tokens), so the
+        # list holds pointers to shared strings instead of a new string per token.
+        words: list[str] = []
+        unique: dict[str, str] = {}
+        start = 0
+        while start < len(text):
+            end = text.find("\n", start + _CHUNK)
+            end = len(text) if end < 0 else end + 1
+            part = _COMMENT.sub("", text[start:end]).replace(":", " : ").split()
+            words.extend(map(unique.setdefault, part, part))
+            start = end
         self.n = len(words)
+        self.last_length = len(words[-1]) if words else 0
         words.extend([_EOF] * _PAD)
         self.words = words
+
+    def release(self) -> None:
+        """Drop the token list once the parser is done (errors need only the text)."""
+        self.words = []
 
     def positions(self, indices: Iterable[int]) -> dict[int, tuple[int, int]]:
         """``{token index: (line, column)}``, both 1-based; padding maps to the file's end."""
@@ -147,7 +165,7 @@ class _Tokens:
             # The end of the file: just after its last token.
             if self.n:
                 last_line, last_col = self.positions([self.n - 1])[self.n - 1]
-                end = (last_line, last_col + len(self.words[self.n - 1]))
+                end = (last_line, last_col + self.last_length)
             else:
                 end = (1, 1)
             out.update((idx, end) for idx in wanted if idx >= self.n)
@@ -169,7 +187,7 @@ class _Tokens:
 
     def error(self, index: int, message: str) -> POMDPFormatError:
         line, column = self.positions([index])[index]
-        if self.words[index] == _EOF:
+        if index >= self.n:
             message = f"unexpected end of file: {message}"
         return POMDPFormatError(message, path=self.path, line=line, column=column)
 
@@ -1004,8 +1022,9 @@ def parse_pomdp(text: str, path: str = "<string>") -> POMDP:
     :class:`ProbabilityNormalisedWarning` when rows were normalised.
     """
     tok = _Tokens(text, str(path))
-    parser = _Parser(tok)
-    return _build(parser.parse(), tok)
+    raw = _Parser(tok).parse()
+    tok.release()
+    return _build(raw, tok)
 
 
 def read_pomdp_text(path: str | Path) -> str:
