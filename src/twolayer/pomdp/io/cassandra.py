@@ -360,6 +360,7 @@ class _Parser:
 
     def names_or_count(self, i: int, what: str) -> tuple[int, tuple[str, ...], int]:
         words = self.words
+        what = what.rstrip(":")
         w = words[i]
         if _is_index(w):
             n = int(w)
@@ -377,6 +378,8 @@ class _Parser:
                 or (w == "start" and words[j + 1] in ("include", "exclude"))
             ):
                 break
+            if w == ":" and j == i:
+                raise self.fail(j, f"{what}: a second ':'; expected a count or names")
             if w == ":" or w == "*" or _is_index(w):
                 raise self.fail(j, f"{what}: {_shown(w)} cannot be a name")
             if w in seen:
@@ -558,6 +561,8 @@ class _Parser:
                     break
                 if kw in _PREAMBLE or kw == "start":
                     raise self.fail(i, f"'{kw}' must come before the T:, O: and R: entries")
+                if _is_number(kw) and raw.entry_tokens:
+                    raise self.extra_number(i, raw)
                 raise self.fail(i, f"expected a T:, O: or R: entry, found {_shown(kw)}")
             new_entry(i)
             a = ac.get(words[i + 2])
@@ -610,6 +615,31 @@ class _Parser:
         T.finish(self.values_at(T.flat_tokens, "the probability", True), starts)
         O.finish(self.values_at(O.flat_tokens, "the probability", True), starts)
         R.finish(self.values_at(R.flat_tokens, "the reward", False), starts)
+
+    def extra_number(self, i: int, raw: _Raw) -> POMDPFormatError:
+        """The error for a number at token ``i`` where an entry should start: the entry
+        before it has too many numbers. When that entry's numbers are laid out one row per
+        line, the first line with more numbers than a row is the one named."""
+        words = self.words
+        entry = raw.entry_tokens[-1]
+        kw = words[entry]
+        width = self.n_states if kw == "T" else raw.n_observations
+        first = i
+        while first > entry and _is_number(words[first - 1]):
+            first -= 1
+        where = self.tok.positions(range(first, i + 1))
+        lines = [where[k][0] for k in range(first, i + 1)]
+        for line in dict.fromkeys(lines):
+            on_line = [k for k, n in zip(range(first, i + 1), lines, strict=True) if n == line]
+            if len(on_line) > width and line != lines[-1]:
+                return self.fail(
+                    on_line[width],
+                    f"{kw}: {len(on_line)} numbers on this line, but a row has {width} "
+                    "(the entry has more numbers than it takes)",
+                )
+        return self.fail(
+            i, f"{kw}: a number after the entry's last value (it has more numbers than it takes)"
+        )
 
     def row(self, j: int, kw: str, a: int, s: int, cols: int, raw: _Raw) -> int:
         """``T: a : s`` / ``O: a : s'`` followed by ``uniform``, ``reset`` or ``cols`` numbers."""
