@@ -6,24 +6,24 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from twolayer.pomdp import reference
 from twolayer.pomdp.model import POMDP
+from twolayer.pomdp.reference import fib_backup, sawtooth_reference
+from twolayer.pomdp.solvers._lookahead import Lookahead
 from twolayer.pomdp.solvers._pointbased import (
     AlphaSet,
-    Lookahead,
     PointSet,
     Scratch,
+    _blind_kernel,
     _fib_kernel,
     backed_vector,
     belief_matrix,
     blind_lower_bound,
     expand,
-    fib_backup,
     fib_upper_bound,
     l1_distances,
-    lower_children,
     prepare,
     sawtooth,
-    sawtooth_reference,
     sparse_belief,
 )
 
@@ -116,16 +116,15 @@ def test_fused_lookahead_equals_the_numpy_path(sparse: bool) -> None:
         look.points.set(i, *sparse_belief(p), float(v))
     b = rng.dirichlet(np.ones(n_s))
     lo, up, best, probs, rewards, q_lo, q_up = look(*sparse_belief(b))
+    ref_lo, ref_up, ref_probs = reference.lookahead(pm, alphas.active, fib, pts, vals, b)
     ch = expand(pm, *sparse_belief(b), Scratch(pm))
-    ref_lo, _ = lower_children(alphas.active, ch)
     taus = np.zeros((ch.weights.shape[1], n_s))
     taus[:, ch.states] = ch.weights.T
-    ref_up = np.minimum(sawtooth_reference(taus, corner, pts, vals), np.max(taus @ fib.T, axis=1))
-    live = ch.probs.ravel() > 0
+    live = ref_probs > 0
     assert np.allclose(lo[:-1][live], ref_lo[live])
     assert np.allclose(up[:-1][live], ref_up[live])
     assert np.isclose(lo[-1], np.max(alphas.active.T @ b))
-    assert np.allclose(probs, ch.probs.ravel())
+    assert np.allclose(probs, ref_probs)
     assert np.allclose(q_lo, rewards + 0.9 * lo[:-1].reshape(-1, n_z).sum(axis=1))
     assert np.allclose(q_up, rewards + 0.9 * up[:-1].reshape(-1, n_z).sum(axis=1))
     chosen = np.flatnonzero(live)
@@ -210,10 +209,19 @@ def test_fib_backup_matches_its_formula_written_as_loops() -> None:
 def test_numba_fib_sweep_equals_the_numpy_backup(sparse: bool) -> None:
     pm = prepare(_random_model(18, n_s=9, n_a=3, n_z=4, sparse=sparse))
     alpha = np.random.default_rng(19).normal(size=(3, 9))
-    got = _fib_kernel(
-        pm.t_indptr, pm.t_indices, pm.t_data, pm.O, pm.R, np.ascontiguousarray(alpha.T), 0.9
-    )
+    got = _fib_kernel(pm.kernel, np.ascontiguousarray(alpha.T), 0.9)
     assert np.allclose(got, fib_backup(pm, alpha))
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+def test_numba_blind_sweeps_equal_scipys_products_to_the_last_bit(sparse: bool) -> None:
+    pm = prepare(_random_model(20, n_s=9, n_a=3, n_z=4, sparse=sparse))
+    alpha = np.random.default_rng(21).normal(size=(3, 9))
+    got, sweeps, converged = _blind_kernel(pm.kernel, alpha, pm.discount, 0.0, 25)
+    assert (sweeps, converged) == (25, False)
+    np.testing.assert_array_equal(got, reference.blind_sweeps(pm, alpha, 25))
+    _, sweeps, converged = _blind_kernel(pm.kernel, alpha, pm.discount, 1e-6, 5000)
+    assert converged and sweeps < 5000
 
 
 def test_l1_distance_of_sparse_beliefs() -> None:

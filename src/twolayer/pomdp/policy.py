@@ -28,13 +28,26 @@ class Policy(Protocol):
 
 @dataclass(frozen=True, eq=False)
 class AlphaVectorPolicy:
-    """``vectors`` (K, S) with ``actions`` (K,): ``V(b) = max_k vectors[k] . b``."""
+    """``vectors`` (K, S) with ``actions`` (K,): ``V(b) = max_k vectors[k] . b``.
+
+    The arrays are copied and made read-only, except a (K, S) float64 C-ordered ``vectors``
+    that is read-only already, which is kept as it is (a large solver's output is not held
+    twice).
+    """
 
     vectors: np.ndarray
     actions: np.ndarray
 
     def __post_init__(self) -> None:
-        v = np.array(self.vectors, dtype=np.float64, ndmin=2)
+        v = self.vectors
+        if not (
+            isinstance(v, np.ndarray)
+            and v.dtype == np.float64
+            and v.ndim == 2
+            and v.flags.c_contiguous
+            and not v.flags.writeable
+        ):
+            v = np.array(v, dtype=np.float64, ndmin=2)
         a = np.array(self.actions, dtype=np.int64).ravel()
         if v.ndim != 2 or v.shape[0] != a.shape[0]:
             raise InputError(f"{v.shape[0]} alpha vectors but {a.shape[0]} actions")

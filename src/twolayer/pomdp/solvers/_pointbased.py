@@ -20,10 +20,11 @@ The operations are named after the papers that use them:
 
       V̄(b) = c.b + min(0, min_i  min_{s: b_i(s)>0} b(s) / b_i(s) · (v_i − c.b_i))
 
-  with ``c`` the corner values (S,). :func:`sawtooth_reference` is the plain-NumPy oracle of
-  the numba kernel.
+  with ``c`` the corner values (S,).
 
-A model is prepared once (:class:`PointModel`): transitions as one CSR matrix
+Every numba kernel here has a plain-NumPy reference in :mod:`twolayer.pomdp.reference` that
+the tests hold it equal to; SARSOP's fused look-ahead is in :mod:`._lookahead`. A model is
+prepared once (:class:`PointModel`): transitions as one CSR matrix
 ``[T[0] | T[1] | ... ]`` of shape (S, A·S) so that all the predictions ``b T[a]`` at a sparse
 belief are one sparse row product; observations as a dense (A, S, Z) array. Beliefs are sparse
 pairs ``(idx (n,), val (n,))`` of states with positive probability. No (S, S) array is ever
@@ -34,6 +35,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -46,7 +48,7 @@ __all__ = [
     "AlphaSet",
     "BeliefRows",
     "Children",
-    "Lookahead",
+    "KernelModel",
     "PointModel",
     "PointSet",
     "Scratch",
@@ -65,12 +67,32 @@ __all__ = [
     "prepare_discounted",
     "sample_successor",
     "sawtooth",
-    "sawtooth_reference",
     "sparse_belief",
 ]
 
 _MAX_DENSE_OBSERVATIONS = 50_000_000
 """Largest A·S·Z for which the observation array is kept dense (400 MB of float64)."""
+
+
+class KernelModel(NamedTuple):
+    """The prepared model's arrays as one record, the form the numba kernels take."""
+
+    t_indptr: np.ndarray
+    """(S+1,) CSR row pointers of the stacked transitions ``[T[0] | ... | T[A-1]]``."""
+    t_indices: np.ndarray
+    """CSR columns ``a·S + s'`` of the stacked transitions, ascending in each row."""
+    t_data: np.ndarray
+    """CSR values ``T[a][s, s']`` of the stacked transitions."""
+    obs: np.ndarray
+    """(A, S, Z) observation probabilities ``O[a, s', o]``."""
+    o_indptr: np.ndarray
+    """(A·S+1,) CSR row pointers of ``O`` as an (A·S, Z) matrix (row ``a·S + s'``)."""
+    o_indices: np.ndarray
+    """CSR observation indices of those rows."""
+    o_data: np.ndarray
+    """CSR values ``O[a, s', o]`` of those rows."""
+    rew: np.ndarray
+    """(A, S) expected rewards."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,6 +124,20 @@ class PointModel:
     """CSR values ``O[a, s', o]`` of those rows."""
     start: np.ndarray
     """(S,) start belief."""
+
+    @property
+    def kernel(self) -> KernelModel:
+        """The arrays above as the kernels' record (the same arrays, not copies)."""
+        return KernelModel(
+            self.t_indptr,
+            self.t_indices,
+            self.t_data,
+            self.O,
+            self.o_indptr,
+            self.o_indices,
+            self.o_data,
+            self.R,
+        )
 
 
 def check_options(epsilon: float, horizon: int | None, time_limit: float | None) -> None:
@@ -178,7 +214,7 @@ def blind_lower_bound(
     Iterated from ``min_s R[a, s] / (1 − γ)``, which is below the blind value, so every sweep
     is itself a valid lower bound and stopping early is safe. The sweeps run in a numba
     kernel over the stacked transitions, 64 at a time between looks at ``deadline``
-    (:func:`blind_sweeps_reference` is its plain-NumPy reference).
+    (:func:`twolayer.pomdp.reference.blind_sweeps` is its plain-NumPy reference).
     """
     _require_discounted(pm, "the blind-policy bound")
     g = pm.discount
@@ -186,9 +222,7 @@ def blind_lower_bound(
     done = 0
     while done < max_sweeps:
         chunk = min(64, max_sweeps - done)
-        alpha, sweeps, converged = _blind_kernel(
-            pm.t_indptr, pm.t_indices, pm.t_data, pm.R, alpha, g, tol, chunk
-        )
+        alpha, sweeps, converged = _blind_kernel(pm.kernel, alpha, g, tol, chunk)
         done += sweeps
         if converged:
             break
@@ -199,22 +233,21 @@ def blind_lower_bound(
 
 @numba.njit(cache=True)
 def _blind_kernel(
-    indptr: np.ndarray,
-    indices: np.ndarray,
-    data: np.ndarray,
-    rew: np.ndarray,
+    model: KernelModel,
     alpha: np.ndarray,
     discount: float,
     tol: float,
     max_sweeps: int,
 ) -> tuple[np.ndarray, int, bool]:
-    """Up to ``max_sweeps`` sweeps ``α_a ← R[a] + γ T[a] α_a``, stopping after the first whose
-    largest change ``δ`` has ``δ γ / (1 − γ) < tol``; returns ``(α, sweeps, stopped so)``.
+    """Up to ``max_sweeps`` sweeps ``α_a ← R[a] + γ T[a] α_a`` (``reference.blind_sweeps``),
+    stopping after the first whose largest change ``δ`` has ``δ γ / (1 − γ) < tol``; returns
+    ``(α, sweeps, stopped so)``.
 
     Row ``s`` of the stacked CSR ``[T[0] | ... ]`` holds ``T[a][s, s']`` at column
     ``a·S + s'`` in ascending order, so each ``T[a][s] . α_a`` is summed in the order of the
     per-action CSR product.
     """
+    indptr, indices, data, rew = model.t_indptr, model.t_indices, model.t_data, model.rew
     n_a, n_s = rew.shape
     acc = np.zeros(n_a)
     sweeps = 0
@@ -237,16 +270,6 @@ def _blind_kernel(
         if delta * discount / (1.0 - discount) < tol:
             return alpha, sweeps, True
     return alpha, sweeps, False
-
-
-def blind_sweeps_reference(pm: PointModel, alpha: np.ndarray, sweeps: int) -> np.ndarray:
-    """``sweeps`` sweeps ``α_a ← R[a] + γ T[a] α_a`` with scipy's products (the oracle of
-    :func:`_blind_kernel`)."""
-    for _ in range(sweeps):
-        alpha = np.stack(
-            [pm.R[a] + pm.discount * (pm.T[a] @ alpha[a]) for a in range(pm.n_actions)]
-        )
-    return alpha
 
 
 def _start_values(pm: PointModel, horizon: int | None) -> np.ndarray:
@@ -289,36 +312,16 @@ def mdp_upper_bound(
     return q, sweeps, residual
 
 
-def fib_backup(pm: PointModel, alpha: np.ndarray) -> np.ndarray:
-    """One sweep of the fast informed bound (Hauskrecht 2000, eq. 14), (A, S) → (A, S)::
-
-    α'_a(s) = R[a, s] + γ Σ_o max_a' Σ_s' T[a][s, s'] O[a][s', o] α_a'(s')
-    """
-    n_a, n_s, n_z = pm.n_actions, pm.n_states, pm.n_observations
-    out = np.empty_like(alpha)
-    for a in range(n_a):
-        # y[s', o, a'] = O[a][s', o] α_a'(s'), then one sparse product with T[a].
-        y = pm.O[a][:, :, None] * alpha.T[:, None, :]
-        proj = (pm.T[a] @ y.reshape(n_s, n_z * n_a)).reshape(n_s, n_z, n_a)
-        out[a] = pm.R[a] + pm.discount * proj.max(axis=2).sum(axis=1)
-    return out
-
-
 @numba.njit(cache=True)
-def _fib_kernel(
-    indptr: np.ndarray,
-    indices: np.ndarray,
-    data: np.ndarray,
-    obs: np.ndarray,
-    rew: np.ndarray,
-    alpha_t: np.ndarray,
-    discount: float,
-) -> np.ndarray:
-    """:func:`fib_backup` over the stacked CSR transitions; ``alpha_t`` is (S, A).
+def _fib_kernel(model: KernelModel, alpha_t: np.ndarray, discount: float) -> np.ndarray:
+    """One sweep of the fast informed bound (``reference.fib_backup``) over the stacked CSR
+    transitions; ``alpha_t`` is (S, A).
 
     Row ``s`` of ``[T[0] | ... ]`` holds every ``T[a][s, s']`` at column ``a·S + s'``, so one
     pass over it fills ``y[a, o, a'] = Σ_s' T[a][s, s'] O[a][s', o] α_a'(s')`` for all ``a``.
     """
+    indptr, indices, data = model.t_indptr, model.t_indices, model.t_data
+    obs, rew = model.obs, model.rew
     n_a, n_s, n_z = obs.shape
     out = np.empty((n_a, n_s))
     y = np.zeros((n_a, n_z, n_a))
@@ -355,7 +358,7 @@ def fib_upper_bound(
     """The fast informed bound by iteration; returns ``(α (A, S), sweeps, residual)``.
 
     Same start and stopping rule as :func:`mdp_upper_bound`. The sweeps run in a numba
-    kernel (:func:`fib_backup` is its plain-NumPy reference).
+    kernel (:func:`twolayer.pomdp.reference.fib_backup` is its plain-NumPy reference).
     """
     v = _start_values(pm, horizon)
     alpha = np.repeat(v[None, :], pm.n_actions, axis=0)
@@ -363,15 +366,7 @@ def fib_upper_bound(
     while True:
         if horizon is not None and sweeps >= horizon:
             break
-        new = _fib_kernel(
-            pm.t_indptr,
-            pm.t_indices,
-            pm.t_data,
-            pm.O,
-            pm.R,
-            np.ascontiguousarray(alpha.T),
-            pm.discount,
-        )
+        new = _fib_kernel(pm.kernel, np.ascontiguousarray(alpha.T), pm.discount)
         residual = float(np.max(np.abs(new - alpha)))
         alpha = new
         sweeps += 1
@@ -767,24 +762,6 @@ def sawtooth(
     )
 
 
-def sawtooth_reference(
-    beliefs: np.ndarray, corner: np.ndarray, points: np.ndarray, values: np.ndarray
-) -> np.ndarray:
-    """Plain-NumPy sawtooth (the oracle of :func:`sawtooth`), same arguments."""
-    beliefs = np.atleast_2d(np.asarray(beliefs, dtype=np.float64))
-    points = np.atleast_2d(np.asarray(points, dtype=np.float64))
-    base = beliefs @ corner
-    out = base.copy()
-    for p, v in zip(points, values, strict=True):
-        d = v - p @ corner
-        if d >= 0.0:
-            continue
-        supp = p > 0.0
-        ratio = np.min(beliefs[:, supp] / p[supp], axis=1)
-        out = np.minimum(out, base + ratio * d)
-    return out
-
-
 class AlphaSet:
     """A growing set of alpha vectors stored transposed, ``vt[s, k]`` (S, capacity).
 
@@ -808,7 +785,9 @@ class AlphaSet:
 
     def add(self, vector: np.ndarray, action: int) -> None:
         if self.k == self.vt.shape[1]:
-            cap = 2 * self.k
+            # Grow by half: while growing, the old and the new arrays coexist, and on large
+            # models (RockSample_7_8: 12545 states) these are the solve's largest arrays.
+            cap = self.k + max(16, self.k // 2)
             bigger = np.zeros((self.vt.shape[0], cap))
             bigger[:, : self.k] = self.vt[:, : self.k]
             self.vt = bigger
@@ -823,7 +802,12 @@ class AlphaSet:
     def keep(self, which: np.ndarray) -> None:
         """Keep only the vectors ``which`` (sorted indices), in order."""
         which = np.asarray(which, dtype=np.int64)
-        self.vt[:, : which.shape[0]] = self.vt[:, which]
+        # In place, 256 columns at a time: every source column is at or after its target
+        # (``which`` is sorted), so later chunks still read untouched columns, and no copy of
+        # the whole set is made.
+        for start in range(0, which.shape[0], 256):
+            part = which[start : start + 256]
+            self.vt[:, start : start + part.shape[0]] = self.vt[:, part]
         self.actions[: which.shape[0]] = self.actions[which]
         self.k = int(which.shape[0])
 
@@ -838,14 +822,29 @@ class AlphaSet:
         """
         mat = belief_matrix(beliefs, self.vt.shape[0]) if isinstance(beliefs, list) else beliefs
         best: set[int] = set()
+        # scipy multiplies by a contiguous array only: a small set is copied once; a large
+        # one (above 8e6 entries, 64 MB) is used whole, capacity included, a quarter of the
+        # rows at a time, so that no copy as large as the set is ever made.
+        if self.vt.shape[0] * self.k <= 8_000_000:
+            dense = np.ascontiguousarray(self.active)
+        else:
+            dense, chunk = self.vt, max(1, chunk // 4)
         for start in range(0, mat.shape[0], chunk):
-            part = mat[start : start + chunk]
-            best.update(np.argmax(part @ self.active, axis=1).tolist())
+            scores = mat[start : start + chunk] @ dense
+            best.update(np.argmax(scores[:, : self.k], axis=1).tolist())
         self.keep(np.array(sorted(best), dtype=np.int64))
 
-    def policy_arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """(K, S) vectors and (K,) actions."""
-        return self.active.T.copy(), self.actions[: self.k].copy()
+    def policy_arrays(self, *, release: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """(K, S) vectors (read-only, so that :class:`AlphaVectorPolicy` keeps them without
+        a copy) and (K,) actions; ``release`` frees the set's own storage afterwards."""
+        vectors = np.ascontiguousarray(self.active.T)
+        vectors.flags.writeable = False
+        actions = self.actions[: self.k].copy()
+        if release:
+            self.vt = np.zeros((self.vt.shape[0], 0))
+            self.actions = self.actions[:0].copy()
+            self.k = 0
+        return vectors, actions
 
 
 def child_belief(
@@ -902,429 +901,6 @@ def sample_successor(
     probs = ch.probs[action]
     o = int(rng.choice(probs.shape[0], p=probs / probs.sum()))
     return child_belief(ch, action, o, pm.n_observations)
-
-
-# ---- the fused look-ahead of the bound-guided solver ----------------------------------------
-@numba.njit(cache=True)
-def _lookahead_kernel(
-    b_idx: np.ndarray,
-    b_val: np.ndarray,
-    t_indptr: np.ndarray,
-    t_indices: np.ndarray,
-    t_data: np.ndarray,
-    obs: np.ndarray,
-    o_indptr: np.ndarray,
-    o_indices: np.ndarray,
-    o_data: np.ndarray,
-    rew: np.ndarray,
-    vt: np.ndarray,
-    n_vec: int,
-    fib_t: np.ndarray,
-    corner: np.ndarray,
-    p_indptr: np.ndarray,
-    p_indices: np.ndarray,
-    p_inv: np.ndarray,
-    p_delta: np.ndarray,
-    n_points: int,
-    acc: np.ndarray,
-    mark: np.ndarray,
-    pos: np.ndarray,
-    discount: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    n_a, n_s, n_z = obs.shape
-    m = n_a * n_z + 1
-    cols, vals = _predict_stacked(b_idx, b_val, t_indptr, t_indices, t_data, acc, mark)
-    # Distinct states of the successors and of b itself; pos[s] is a state's row in w.
-    states = np.empty(cols.shape[0] + b_idx.shape[0], dtype=np.int64)
-    n_u = 0
-    for c in cols:
-        s = c % n_s
-        if pos[s] < 0:
-            pos[s] = n_u
-            states[n_u] = s
-            n_u += 1
-    for s in b_idx:
-        if pos[s] < 0:
-            pos[s] = n_u
-            states[n_u] = s
-            n_u += 1
-    probs = np.zeros(m - 1)
-    for e in range(cols.shape[0]):
-        a = cols[e] // n_s
-        for q in range(o_indptr[cols[e]], o_indptr[cols[e] + 1]):
-            probs[a * n_z + o_indices[q]] += vals[e] * o_data[q]
-    # Only children with positive probability (and b itself, last) get a column.
-    col_of = np.full(m, -1, dtype=np.int64)
-    used = np.empty(m, dtype=np.int64)
-    n_c = 0
-    for j in range(m - 1):
-        if probs[j] > 0.0:
-            col_of[j] = n_c
-            used[n_c] = j
-            n_c += 1
-    col_of[m - 1] = n_c
-    used[n_c] = m - 1
-    n_c += 1
-    wt = np.zeros((n_c, n_u))
-    for e in range(cols.shape[0]):
-        a = cols[e] // n_s
-        s = cols[e] - a * n_s
-        u = pos[s]
-        for q in range(o_indptr[cols[e]], o_indptr[cols[e] + 1]):
-            c = col_of[a * n_z + o_indices[q]]
-            if c >= 0:
-                wt[c, u] = vals[e] * o_data[q]
-    for e in range(b_idx.shape[0]):
-        wt[n_c - 1, pos[b_idx[e]]] = b_val[e]
-    rewards = np.zeros(n_a)
-    for e in range(b_idx.shape[0]):
-        for a in range(n_a):
-            rewards[a] += rew[a, b_idx[e]] * b_val[e]
-    # Lower bound: max_k alpha_k . child. A child of action a has mass at a's successors
-    # alone, so when the children are sparse each is summed over its own support; when they
-    # are dense (hallway-like beliefs) one BLAS product over the gathered rows is faster.
-    n_f = fib_t.shape[1]
-    fib = np.zeros((n_c, n_f))
-    up_c = np.zeros(n_c)
-    lo = np.zeros(m)
-    up = np.zeros(m)
-    best = np.zeros(m, dtype=np.int64)
-    n_nonzero = 0
-    for c in range(n_c):
-        for u in range(n_u):
-            x = wt[c, u]
-            if x != 0.0:
-                n_nonzero += 1
-                s = states[u]
-                for k in range(n_f):
-                    fib[c, k] += x * fib_t[s, k]
-                up_c[c] += x * corner[s]
-    if n_vec > 0 and 3 * n_nonzero > n_c * n_u:
-        gathered = np.empty((n_u, n_vec))
-        for u in range(n_u):
-            gathered[u] = vt[states[u], :n_vec]
-        table = np.dot(wt, gathered)
-        for c in range(n_c):
-            kb = 0
-            vb = table[c, 0]
-            for k in range(1, n_vec):
-                if table[c, k] > vb:
-                    vb = table[c, k]
-                    kb = k
-            best[used[c]] = kb
-            lo[used[c]] = vb
-    elif n_vec > 0:
-        scores = np.empty(n_vec)
-        for c in range(n_c):
-            scores[:] = 0.0
-            for u in range(n_u):
-                x = wt[c, u]
-                if x != 0.0:
-                    row = vt[states[u]]
-                    for k in range(n_vec):
-                        scores[k] += x * row[k]
-            kb = 0
-            vb = scores[0]
-            for k in range(1, n_vec):
-                if scores[k] > vb:
-                    vb = scores[k]
-                    kb = k
-            best[used[c]] = kb
-            lo[used[c]] = vb
-    # Upper bound: the sawtooth over the points, capped by the informed bound.
-    # The sawtooth is c.τ + min(0, min_i ratio_i · delta_i), then capped by FIB: start the
-    # running minimum ("dip") at the cap, and for each point follow only the columns where
-    # it can still go lower (ratio_i ≤ mass of τ, and ratio_i · delta_i < dip needs
-    # ratio_i > dip / delta_i).
-    w = np.ascontiguousarray(wt.T)
-    dip = np.zeros(n_c)
-    mass = np.ones(n_c)
-    for c in range(n_c):
-        fb = fib[c, 0]
-        for k in range(1, fib.shape[1]):
-            fb = max(fb, fib[c, k])
-        dip[c] = min(0.0, fb - up_c[c])
-        if c < n_c - 1:
-            mass[c] = probs[used[c]]
-    # nz_col[nz_ptr[u]:nz_ptr[u + 1]]: the columns with positive mass at state row u. A
-    # point's scan starts at its heaviest state (stored first), so only the children with mass
-    # there can be alive after the first step.
-    nz_ptr = np.zeros(n_u + 1, dtype=np.int64)
-    nz_col = np.empty(n_u * n_c, dtype=np.int64)
-    n_nz = 0
-    for u in range(n_u):
-        for c in range(n_c):
-            if w[u, c] > 0.0:
-                nz_col[n_nz] = c
-                n_nz += 1
-        nz_ptr[u + 1] = n_nz
-    ratios = np.empty(n_c)
-    floor = np.empty(n_c)
-    alive = np.empty(n_c, dtype=np.int64)
-    for i in range(n_points):
-        d = p_delta[i]
-        q0 = p_indptr[i]
-        if d >= 0.0 or q0 == p_indptr[i + 1]:
-            continue
-        u = pos[p_indices[q0]]
-        if u < 0:
-            continue
-        inv = p_inv[q0]
-        n_alive = 0
-        for k in range(nz_ptr[u], nz_ptr[u + 1]):
-            c = nz_col[k]
-            r = w[u, c] * inv
-            if r * d < dip[c] and mass[c] * d < dip[c]:
-                alive[n_alive] = c
-                n_alive += 1
-                floor[c] = dip[c] / d
-                ratios[c] = r
-        for q in range(q0 + 1, p_indptr[i + 1]):
-            if n_alive == 0:
-                break
-            u = pos[p_indices[q]]
-            if u < 0:
-                n_alive = 0
-                break
-            inv = p_inv[q]
-            kept = 0
-            for t in range(n_alive):
-                c = alive[t]
-                r = w[u, c] * inv
-                if r < ratios[c]:
-                    ratios[c] = r
-                if ratios[c] > floor[c]:
-                    alive[kept] = c
-                    kept += 1
-            n_alive = kept
-        for t in range(n_alive):
-            c = alive[t]
-            dip[c] = min(dip[c], ratios[c] * d)
-    for c in range(n_c):
-        up[used[c]] = up_c[c] + dip[c]
-    for u in range(n_u):
-        pos[states[u]] = -1
-    q_lo = rewards.copy()
-    q_up = rewards.copy()
-    for a in range(n_a):
-        for o in range(n_z):
-            q_lo[a] += discount * lo[a * n_z + o]
-            q_up[a] += discount * up[a * n_z + o]
-    return lo, up, best, probs, rewards, q_lo, q_up
-
-
-@numba.njit(cache=True)
-def _corner_round(
-    states: np.ndarray,
-    t_indptr: np.ndarray,
-    t_indices: np.ndarray,
-    t_data: np.ndarray,
-    obs: np.ndarray,
-    o_indptr: np.ndarray,
-    o_indices: np.ndarray,
-    o_data: np.ndarray,
-    rew: np.ndarray,
-    vt: np.ndarray,
-    fib_t: np.ndarray,
-    corner: np.ndarray,
-    p_indptr: np.ndarray,
-    p_indices: np.ndarray,
-    p_inv: np.ndarray,
-    p_delta: np.ndarray,
-    n_points: int,
-    c_indptr: np.ndarray,
-    c_rows: np.ndarray,
-    c_data: np.ndarray,
-    acc: np.ndarray,
-    mark: np.ndarray,
-    pos: np.ndarray,
-    discount: float,
-) -> int:
-    """Upper backups at the corners ``e_s`` of ``states``, in order, in place (Gauss-Seidel).
-
-    Each lowered corner ``c_s`` at once raises ``delta_i = v_i − c.b_i`` by
-    ``(c_s_old − c_s_new) b_i(s)`` for every point with mass at ``s`` (the CSC arrays
-    ``c_*`` of the point matrix), so every point keeps its value and the next corner's backup
-    already sees the lower corner. Returns the number of corners lowered.
-    """
-    one_idx = np.zeros(1, dtype=np.int64)
-    one_val = np.ones(1)
-    lowered = 0
-    for s in states:
-        one_idx[0] = s
-        q_up = _lookahead_kernel(
-            one_idx,
-            one_val,
-            t_indptr,
-            t_indices,
-            t_data,
-            obs,
-            o_indptr,
-            o_indices,
-            o_data,
-            rew,
-            vt,
-            0,
-            fib_t,
-            corner,
-            p_indptr,
-            p_indices,
-            p_inv,
-            p_delta,
-            n_points,
-            acc,
-            mark,
-            pos,
-            discount,
-        )[6]
-        new = q_up.max()
-        if new < corner[s] - 1e-12 * (1.0 + abs(corner[s])):
-            diff = corner[s] - new
-            corner[s] = new
-            for k in range(c_indptr[s], c_indptr[s + 1]):
-                p_delta[c_rows[k]] += diff * c_data[k]
-            lowered += 1
-    return lowered
-
-
-class Lookahead:
-    """Both bounds at a belief and at all its successors, in one numba pass.
-
-    Holds the prepared model, the lower bound (:class:`AlphaSet`), the informed bound
-    ``fib`` (A, S) and the sawtooth :class:`PointSet` whose corners are ``max_a fib``. The
-    plain-NumPy equivalent is :func:`expand` + :func:`lower_children` + :func:`sawtooth`.
-    """
-
-    def __init__(self, pm: PointModel, alphas: AlphaSet, fib: np.ndarray) -> None:
-        self.pm = pm
-        self.alphas = alphas
-        self.fib_t = np.ascontiguousarray(np.asarray(fib, dtype=np.float64).T)
-        self.points = PointSet(self.fib_t.max(axis=1))
-        self.scratch = Scratch(pm)
-        self.pos = np.full(pm.n_states, -1, dtype=np.int64)
-
-    def __call__(
-        self, b_idx: np.ndarray, b_val: np.ndarray, *, lower_only: bool = False
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(lo, up, best, probs, rewards, q_lo, q_up)`` at ``b``.
-
-        ``lo``/``up`` (A·Z + 1,) are the bounds at each unnormalised child ``τ(b, a, o)``
-        (column ``a·Z + o``) and, last, at ``b``; ``best`` (A·Z + 1,) the maximal vectors;
-        ``probs`` (A·Z,) ``P(o | b, a)``; ``rewards`` (A,) ``R[a] . b``; ``q_lo``/``q_up``
-        (A,) the backed-up ``Q`` bounds ``R[a] . b + γ Σ_o bound(τ(b, a, o))``.
-
-        With ``lower_only`` the sawtooth is skipped: ``up`` and ``q_up`` are then only the
-        informed bound (still valid upper bounds, but looser), at a fraction of the cost.
-        """
-        pm, al, ps = self.pm, self.alphas, self.points
-        return _lookahead_kernel(
-            b_idx,
-            b_val,
-            pm.t_indptr,
-            pm.t_indices,
-            pm.t_data,
-            pm.O,
-            pm.o_indptr,
-            pm.o_indices,
-            pm.o_data,
-            pm.R,
-            al.vt,
-            al.k,
-            self.fib_t,
-            ps.corner,
-            ps.indptr,
-            ps.indices,
-            ps.inv,
-            ps.delta,
-            0 if lower_only else ps.n,
-            self.scratch.acc,
-            self.scratch.mark,
-            self.pos,
-            pm.discount,
-        )
-
-    def child(
-        self, b_idx: np.ndarray, b_val: np.ndarray, action: int, observation: int
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The normalised successor ``b_ao`` as a sparse pair."""
-        pm = self.pm
-        cols, vals = _predict_stacked(
-            b_idx, b_val, pm.t_indptr, pm.t_indices, pm.t_data, self.scratch.acc, self.scratch.mark
-        )
-        lo, hi = action * pm.n_states, (action + 1) * pm.n_states
-        keep = (cols >= lo) & (cols < hi)
-        states = cols[keep] - lo
-        mass = vals[keep] * pm.O[action, states, observation]
-        pos = mass > 0.0
-        return states[pos], mass[pos] / mass[pos].sum()
-
-    def sample_child(
-        self, b_idx: np.ndarray, b_val: np.ndarray, action: int, rng: np.random.Generator
-    ) -> tuple[int, np.ndarray, np.ndarray]:
-        """``(o, b_ao)`` for ``o ~ P(o | b, a)``, the successor as a normalised sparse pair."""
-        pm = self.pm
-        cols, vals = _predict_stacked(
-            b_idx, b_val, pm.t_indptr, pm.t_indices, pm.t_data, self.scratch.acc, self.scratch.mark
-        )
-        lo, hi = action * pm.n_states, (action + 1) * pm.n_states
-        keep = (cols >= lo) & (cols < hi)
-        states = cols[keep] - lo
-        pred = vals[keep]
-        probs = pred @ pm.O[action, states, :]
-        # rng.choice(Z, p=probs / probs.sum()) without its checks: the same draw.
-        cdf = (probs / probs.sum()).cumsum()
-        cdf /= cdf[-1]
-        o = int(cdf.searchsorted(rng.random(), side="right"))
-        mass = pred * pm.O[action, states, o]
-        pos = mass > 0.0
-        return o, states[pos], mass[pos] / mass[pos].sum()
-
-    def corner_round(self, states: np.ndarray, deadline: float, *, chunk: int = 256) -> int:
-        """Upper backups at the corner beliefs ``e_s`` (Gauss-Seidel, see
-        :func:`_corner_round`), in chunks until ``deadline``; returns how many corners dropped.
-
-        ``V̄(e_s) ← max_a R[a, s] + γ Σ_o V̄(τ(e_s, a, o))`` is a valid upper bound whenever
-        ``V̄`` is, and a lower corner tightens the sawtooth everywhere.
-        """
-        pm, ps = self.pm, self.points
-        csc = sp.csr_array(
-            (ps.data[: ps.nnz], ps.indices[: ps.nnz], ps.indptr[: ps.n + 1]),
-            shape=(ps.n, pm.n_states),
-        ).tocsc()
-        c_indptr = csc.indptr.astype(np.int64)
-        c_rows = csc.indices.astype(np.int64)
-        c_data = csc.data
-        lowered = 0
-        for start in range(0, states.shape[0], chunk):
-            if time.perf_counter() > deadline:
-                break
-            lowered += _corner_round(
-                np.asarray(states[start : start + chunk], dtype=np.int64),
-                pm.t_indptr,
-                pm.t_indices,
-                pm.t_data,
-                pm.O,
-                pm.o_indptr,
-                pm.o_indices,
-                pm.o_data,
-                pm.R,
-                self.alphas.vt,
-                self.fib_t,
-                ps.corner,
-                ps.indptr,
-                ps.indices,
-                ps.inv,
-                ps.delta,
-                ps.n,
-                c_indptr,
-                c_rows,
-                c_data,
-                self.scratch.acc,
-                self.scratch.mark,
-                self.pos,
-                pm.discount,
-            )
-        return lowered
 
 
 class BeliefRows:

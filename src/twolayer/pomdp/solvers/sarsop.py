@@ -41,6 +41,7 @@ at ``time_limit``; both bounds are valid at every moment.
 
 from __future__ import annotations
 
+import enum
 import math
 import time
 from dataclasses import dataclass
@@ -52,10 +53,10 @@ import scipy.sparse as sp
 from twolayer.errors import InputError
 from twolayer.pomdp.model import POMDP
 from twolayer.pomdp.policy import AlphaVectorPolicy
+from twolayer.pomdp.solvers._lookahead import Lookahead
 from twolayer.pomdp.solvers._pointbased import (
     AlphaSet,
     BeliefRows,
-    Lookahead,
     PointModel,
     backed_vector,
     belief_matrix,
@@ -67,11 +68,22 @@ from twolayer.pomdp.solvers._pointbased import (
 )
 from twolayer.pomdp.solvers.base import Solution, SolveStats, register
 
-__all__ = ["SARSOP"]
+__all__ = ["SARSOP", "SweepMode"]
 
 
-_SWEEP_MODES = {"tree": 0.0, "mixed": 0.5, "policy": 1.0}
-"""Sweep modes and the share of each sweep's backups spent on simulations of the policy."""
+class SweepMode(enum.StrEnum):
+    """Where a lower-bound sweep backs up."""
+
+    POLICY = "policy"
+    """Along simulations of the lower bound's policy from ``b0``."""
+    TREE = "tree"
+    """At belief-tree nodes drawn uniformly."""
+    MIXED = "mixed"
+    """Half of each."""
+
+
+_POLICY_SHARE = {SweepMode.TREE: 0.0, SweepMode.MIXED: 0.5, SweepMode.POLICY: 1.0}
+"""The share of a sweep's backups spent on simulations of the policy, by mode."""
 
 _Bounds = tuple[
     np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float
@@ -266,9 +278,8 @@ class SARSOP:
     """Lower-bound-only backups per node of a trial's path, at most (the sweep's rate halves,
     down to a 32nd of this, after a sweep that closed the gap more slowly per look-ahead than
     the trials did, and doubles back otherwise; 0: no sweeps)."""
-    sweep_mode: str = "policy"
-    """Where a sweep backs up: ``"policy"`` along simulations of the lower bound's policy
-    from ``b0``, ``"tree"`` at tree nodes drawn uniformly, ``"mixed"`` half each."""
+    sweep_mode: SweepMode = SweepMode.POLICY
+    """Where a sweep backs up (:class:`SweepMode`; its value as a string is accepted)."""
     seed: int = 0
     """Seed of the sweeps' draws (observations of the simulations, tree nodes)."""
     fib_epsilon: float = 1e-4
@@ -282,9 +293,9 @@ class SARSOP:
             raise InputError(f"max_depth must be at least 1, got {self.max_depth}")
         if not self.lower_sweep >= 0.0:
             raise InputError(f"lower_sweep must be non-negative, got {self.lower_sweep}")
-        if self.sweep_mode not in _SWEEP_MODES:
+        if self.sweep_mode not in _POLICY_SHARE:
             raise InputError(
-                f"sweep_mode must be one of {', '.join(_SWEEP_MODES)}, got {self.sweep_mode!r}"
+                f"sweep_mode must be one of {', '.join(SweepMode)}, got {self.sweep_mode!r}"
             )
         if not self.corner_ratio >= 0.0:
             raise InputError(f"corner_ratio must be non-negative, got {self.corner_ratio}")
@@ -349,7 +360,7 @@ class SARSOP:
             # Past the time limit the last pruning is skipped: on RockSample_7_8 it costs
             # seconds, and the bound at b0 is the same either way.
             search.prune_lower(deadline)
-        vectors, actions = search.alphas.policy_arrays()
+        vectors, actions = search.alphas.policy_arrays(release=True)
         policy = AlphaVectorPolicy(vectors, actions)
         gap = up0 - lo0
         stats = SolveStats(
@@ -379,7 +390,7 @@ class SARSOP:
     ) -> int:
         """About ``budget`` lower-bound-only backups; returns how many were made."""
         done = 0
-        share = _SWEEP_MODES[self.sweep_mode]
+        share = _POLICY_SHARE[SweepMode(self.sweep_mode)]
         while done < share * budget and time.perf_counter() < deadline:
             done += search.rollout(depth_cap, rng, deadline)
         rest = int(budget - done)
