@@ -35,7 +35,16 @@ R: open-right : tiger-left : * : * 10
 R: open-right : tiger-right : * : * -100
 """
 
-SOLVE_KEYS = {"vectors", "value", "lower", "upper", "seconds", "lps", "iterations"}
+SOLVE_KEYS = {
+    "vectors",
+    "value",
+    "lower",
+    "upper",
+    "seconds",
+    "write_seconds",
+    "lps",
+    "iterations",
+}
 
 
 @pytest.fixture
@@ -206,7 +215,7 @@ def test_solve_writes_the_format_that_the_output_suffix_names(
 ) -> None:
     for name in ("p.policy", "p.npz", "p.ALPHA"):
         code, out, _ = run(capsys, "pomdp", "solve", str(tiger), "--method", "fib", "-o", name)
-        assert code == 0 and f"wrote         {name}" in out
+        assert code == 0 and f"wrote         {name} (" in out
     xml = read_policy(Path("p.policy"))
     np.testing.assert_array_equal(read_policy(Path("p.npz")).vectors, xml.vectors)
     np.testing.assert_array_equal(read_policy(Path("p.ALPHA")).vectors, xml.vectors)

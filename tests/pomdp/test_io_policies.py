@@ -141,3 +141,14 @@ def test_a_model_npz_is_not_taken_for_a_policy_nor_the_other_way_round(
 
 def test_the_command_lines_suffix_list_is_the_librarys() -> None:
     assert pomdp_cli._POLICY_SUFFIXES == POLICY_SUFFIXES
+
+
+def test_a_policy_keeps_a_read_only_float_array_and_copies_any_other() -> None:
+    frozen = np.arange(6, dtype=np.float64).reshape(2, 3)
+    frozen.flags.writeable = False
+    assert AlphaVectorPolicy(frozen, [0, 1]).vectors is frozen
+    mine = np.arange(6, dtype=np.float64).reshape(2, 3)
+    policy = AlphaVectorPolicy(mine, [0, 1])
+    assert policy.vectors is not mine and mine.flags.writeable
+    assert not policy.vectors.flags.writeable
+    np.testing.assert_array_equal(policy.vectors, mine)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -160,10 +161,12 @@ def _solve(args: argparse.Namespace) -> int:
     _writable(policy_path)
     solution = solver.solve(model)
     written = [str(policy_path)]
+    began = time.perf_counter()
     write_policy(solution.policy, policy_path, model=Path(args.file).name)
     if solution.graph is not None:
         written.append(str(graph_path))
         write_pg(solution.graph, graph_path)
+    write_seconds = time.perf_counter() - began
     stats = solution.stats
     result = {
         "vectors": len(solution.policy),
@@ -171,6 +174,7 @@ def _solve(args: argparse.Namespace) -> int:
         "lower": solution.lower,
         "upper": solution.upper,
         "seconds": stats.seconds,
+        "write_seconds": write_seconds,
         "lps": stats.lps,
         "iterations": stats.iterations,
     }
@@ -185,7 +189,7 @@ def _solve(args: argparse.Namespace) -> int:
     print(f"V(b0)         {result['value']:.6g}")
     print(f"bounds        lower {show(solution.lower)}, upper {show(solution.upper)}")
     print(f"time          {stats.seconds:.3f} s, {stats.lps} LPs, {stats.iterations} iterations")
-    print(f"wrote         {', '.join(written)}")
+    print(f"wrote         {', '.join(written)} ({write_seconds:.2f} s)")
     return 0
 
 
