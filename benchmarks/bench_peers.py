@@ -14,7 +14,9 @@ Cases (``--cases``; default ``small help info exact``):
   ``twolayer pomdp solve`` process against the whole ``pomdpsol`` process, plus twolayer's
   solve alone (``solve_cpu``: a second solve in a warm process, after the numba kernels
   are loaded);
-* ``help``: ``twolayer --help`` and ``twolayer pomdp info tiger.95.POMDP`` (no peer);
+* ``help``: ``twolayer --help`` and ``twolayer pomdp info tiger.95.POMDP`` (no peer), and
+  the floor under any command that runs a numba kernel: the imports of numpy, scipy.sparse
+  and numba alone, and a process that makes one call of one cached kernel;
 * ``info``: peak memory of ``twolayer pomdp info`` on RockSample_7_8 and TagAvoid, against
   ``pomdpsol`` stopped after loading (``--timeout 0.001``);
 * ``exact``: incremental pruning on tiger.95 for ``--horizon`` epochs, ``twolayer pomdp
@@ -183,9 +185,19 @@ def main(argv: list[str] | None = None) -> int:
         tiger = str(args.data / "tiger.95.POMDP")
         _measure([*tl, "pomdp", "solve", tiger, "--method", "sarsop", "-o", "warm"], work, args.cpu)
         if "help" in args.cases:
+            py = [sys.executable, "-c"]
+            one_kernel = (
+                "import numpy as np; from twolayer.pomdp.io import read_pomdp; "
+                "from twolayer.pomdp.solvers._pointbased import prepare, blind_lower_bound; "
+                f"blind_lower_bound(prepare(read_pomdp({str(args.data / 'tiger.95.POMDP')!r})))"
+            )
             for problem, cmd in (
                 ("--help", [*tl, "--help"]),
                 ("pomdp info tiger.95", [*tl, "pomdp", "info", str(args.data / "tiger.95.POMDP")]),
+                ("import numpy", [*py, "import numpy"]),
+                ("import scipy.sparse", [*py, "import scipy.sparse"]),
+                ("import numba", [*py, "import numba"]),
+                ("one cached kernel call", [*py, one_kernel]),
             ):
                 print(json.dumps(_pair("help", problem, cmd, "", None, args, work)), flush=True)
         if "small" in args.cases:

@@ -16,6 +16,7 @@ from twolayer.pomdp.solvers._pointbased import (
     Scratch,
     _blind_kernel,
     _fib_kernel,
+    _respace_rows,
     backed_vector,
     belief_matrix,
     blind_lower_bound,
@@ -353,3 +354,37 @@ def test_observation_rows_list_exactly_the_possible_observations() -> None:
     )
     assert np.array_equal(rows.toarray(), pm.O.reshape(-1, pm.n_observations))
     assert np.all(pm.o_data > 0.0)
+
+
+@pytest.mark.parametrize(("old", "new", "k"), [(6, 10, 4), (10, 6, 5), (7, 7, 7), (9, 30, 9)])
+def test_rows_are_respaced_in_place_as_the_reference_moves_them(old: int, new: int, k: int) -> None:
+    n_rows = 8
+    flat = np.random.default_rng(old * new).normal(size=n_rows * max(old, new))
+    want = reference.respace_rows(flat[: n_rows * old].copy(), n_rows, old, new, k)
+    got = flat.copy()
+    _respace_rows(got, n_rows, old, new, k)
+    np.testing.assert_array_equal(
+        got[: n_rows * new].reshape(n_rows, new)[:, :k], want.reshape(n_rows, new)[:, :k]
+    )
+
+
+@pytest.mark.parametrize(("n_s", "extra"), [(4, 60), (3000, 2990)])
+def test_the_lower_bound_set_grows_keeps_and_hands_over_its_vectors_unchanged(
+    n_s: int, extra: int
+) -> None:
+    rng = np.random.default_rng(n_s)
+    alphas = AlphaSet(rng.normal(size=(3, n_s)), np.zeros(3, dtype=np.int64))
+    vectors = list(alphas.active.T.copy())
+    for i in range(extra):
+        vectors.append(rng.normal(size=n_s))
+        alphas.add(vectors[-1], i % 4)
+    assert alphas.vt.flags.owndata
+    np.testing.assert_array_equal(alphas.active, np.array(vectors).T)
+    which = np.sort(rng.choice(alphas.k, size=alphas.k // 2 + 1, replace=False))
+    alphas.keep(which)
+    got, actions = alphas.policy_arrays(release=True)
+    np.testing.assert_array_equal(got, np.array(vectors)[which])
+    np.testing.assert_array_equal(actions, (which - 3) % 4 * (which >= 3))
+    assert not got.flags.writeable
+    # A large set (above 8e6 entries) hands over its own storage: no copy is made.
+    assert got.flags.f_contiguous == (n_s * which.shape[0] > 8_000_000)

@@ -30,9 +30,9 @@ class Policy(Protocol):
 class AlphaVectorPolicy:
     """``vectors`` (K, S) with ``actions`` (K,): ``V(b) = max_k vectors[k] . b``.
 
-    The arrays are copied and made read-only, except a (K, S) float64 C-ordered ``vectors``
-    that is read-only already, which is kept as it is (a large solver's output is not held
-    twice).
+    The arrays are copied and made read-only, except a (K, S) float64 contiguous ``vectors``
+    (C or Fortran order) that is read-only already, which is kept as it is (a large solver's
+    output is not held twice).
     """
 
     vectors: np.ndarray
@@ -44,7 +44,7 @@ class AlphaVectorPolicy:
             isinstance(v, np.ndarray)
             and v.dtype == np.float64
             and v.ndim == 2
-            and v.flags.c_contiguous
+            and (v.flags.c_contiguous or v.flags.f_contiguous)
             and not v.flags.writeable
         ):
             v = np.array(v, dtype=np.float64, ndmin=2)

@@ -7,6 +7,8 @@ Written for clarity, not speed; the tests hold each kernel equal to its referenc
   products summed in the same order (equal to the last bit);
 * :func:`fib_backup` — one sweep of the fast informed bound (``_fib_kernel``);
 * :func:`sawtooth_reference` — the sawtooth upper bound (``_sawtooth_kernel``);
+* :func:`respace_rows` — the in-place re-spacing of the lower bound's storage when it grows
+  or shrinks (``_respace_rows``);
 * :func:`lookahead` — both bounds at every child of a belief, SARSOP's fused look-ahead
   (``_lookahead._lookahead_kernel``), from the point-based backup's NumPy parts;
 * the exact solvers' kernels' references, which live beside those kernels in
@@ -39,6 +41,7 @@ __all__ = [
     "dominated_reference",
     "fib_backup",
     "lookahead",
+    "respace_rows",
     "sawtooth_reference",
 ]
 
@@ -106,3 +109,13 @@ def lookahead(
     corner = fib.max(axis=0)
     up = np.minimum(sawtooth_reference(taus, corner, points, values), np.max(taus @ fib.T, axis=1))
     return lo, up, ch.probs.ravel()
+
+
+def respace_rows(flat: np.ndarray, n_rows: int, old: int, new: int, k: int) -> np.ndarray:
+    """The flat (n_rows · new,) array whose rows of ``new`` entries begin with the first
+    ``k`` entries of the rows of ``flat`` read as (n_rows, old); the rest as in ``flat``
+    where the rows were not moved over it."""
+    out = np.array(flat[: n_rows * new] if new <= old else np.resize(flat, n_rows * new))
+    rows = np.asarray(flat[: n_rows * old]).reshape(n_rows, old)[:, :k].copy()
+    out.reshape(n_rows, new)[:, :k] = rows
+    return out

@@ -24,6 +24,7 @@ every element for the error messages.
 from __future__ import annotations
 
 import xml.parsers.expat
+from collections.abc import Iterator
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -194,23 +195,36 @@ def read_appl_policy(path: str | Path) -> AlphaVectorPolicy:
     return parse_appl_policy(Path(path).read_bytes(), str(path))
 
 
-def format_appl_policy(policy: AlphaVectorPolicy, model: str = "") -> str:
-    """``policy`` as a ``.policy`` document; ``model`` is the file name it records."""
+def _head(policy: AlphaVectorPolicy, model: str) -> str:
     n_k, n_s = policy.vectors.shape
-    head = (
+    return (
         '<?xml version="1.0" encoding="ISO-8859-1"?>\n'
         f'<Policy version="0.1" type="value" model={quoteattr(model)} '
         'xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" '
         'xsi:noNamespaceSchemaLocation="policyx.xsd">\n'
         f'<AlphaVector vectorLength="{n_s}" numObsValue="1" numVectors="{n_k}">\n'
     )
-    rows = [
-        f'<Vector action="{a}" obsValue="0">' + " ".join(map(repr, v)) + " </Vector>\n"
-        for a, v in zip(policy.actions.tolist(), policy.vectors.tolist(), strict=True)
-    ]
-    return head + "".join(rows) + "</AlphaVector> </Policy>\n"
+
+
+def _rows(policy: AlphaVectorPolicy) -> Iterator[str]:
+    for a, v in zip(policy.actions.tolist(), policy.vectors, strict=True):
+        yield (
+            f'<Vector action="{a}" obsValue="0">' + " ".join(map(repr, v.tolist())) + " </Vector>\n"
+        )
+
+
+_TAIL = "</AlphaVector> </Policy>\n"
+
+
+def format_appl_policy(policy: AlphaVectorPolicy, model: str = "") -> str:
+    """``policy`` as a ``.policy`` document; ``model`` is the file name it records."""
+    return _head(policy, model) + "".join(_rows(policy)) + _TAIL
 
 
 def write_appl_policy(policy: AlphaVectorPolicy, path: str | Path, model: str = "") -> None:
-    """Write ``policy`` to ``path`` as a ``.policy`` document that APPL's tools read."""
-    Path(path).write_text(format_appl_policy(policy, model), encoding="iso-8859-1")
+    """Write ``policy`` to ``path`` as a ``.policy`` document that APPL's tools read (the
+    text of :func:`format_appl_policy`, one vector at a time)."""
+    with Path(path).open("w", encoding="iso-8859-1", errors="xmlcharrefreplace") as fh:
+        fh.write(_head(policy, model))
+        fh.writelines(_rows(policy))
+        fh.write(_TAIL)

@@ -783,15 +783,34 @@ class AlphaSet:
         """(S, K) view of the vectors in use."""
         return self.vt[:, : self.k]
 
+    def _reshape(self, cap: int) -> None:
+        """Give ``vt`` room for ``cap`` vectors, keeping the first ``k``.
+
+        On large models (RockSample_7_8: 12 545 states) ``vt`` is the solve's largest array,
+        so it is resized in place (``realloc``, which moves the pages of a large block
+        without copying them) and its rows re-spaced by :func:`_respace_rows`, rather than
+        copied into a new array next to the old one. When a view of ``vt`` is alive, numpy
+        refuses the in-place resize and the array is copied instead.
+        """
+        n_s, old = self.vt.shape
+        try:
+            if cap > old:
+                self.vt.resize((n_s * cap,), refcheck=True)
+                _respace_rows(self.vt, n_s, old, cap, self.k)
+            else:
+                self.vt.shape = (n_s * old,)
+                _respace_rows(self.vt, n_s, old, cap, self.k)
+                self.vt.resize((n_s * cap,), refcheck=True)
+            self.vt.shape = (n_s, cap)
+        except ValueError:
+            bigger = np.zeros((n_s, cap))
+            bigger[:, : self.k] = self.vt.reshape(n_s, -1)[:, : self.k]
+            self.vt = bigger
+        self.actions = np.resize(self.actions, cap)
+
     def add(self, vector: np.ndarray, action: int) -> None:
         if self.k == self.vt.shape[1]:
-            # Grow by half: while growing, the old and the new arrays coexist, and on large
-            # models (RockSample_7_8: 12545 states) these are the solve's largest arrays.
-            cap = self.k + max(16, self.k // 2)
-            bigger = np.zeros((self.vt.shape[0], cap))
-            bigger[:, : self.k] = self.vt[:, : self.k]
-            self.vt = bigger
-            self.actions = np.resize(self.actions, cap)
+            self._reshape(self.k + max(16, self.k // 2))
         self.vt[:, self.k] = vector
         self.actions[self.k] = action
         self.k += 1
@@ -823,28 +842,69 @@ class AlphaSet:
         mat = belief_matrix(beliefs, self.vt.shape[0]) if isinstance(beliefs, list) else beliefs
         best: set[int] = set()
         # scipy multiplies by a contiguous array only: a small set is copied once; a large
-        # one (above 8e6 entries, 64 MB) is used whole, capacity included, a quarter of the
-        # rows at a time, so that no copy as large as the set is ever made.
+        # one (above 8e6 entries, 64 MB) is taken 256 vectors at a time, so that no copy as
+        # large as the set is ever made.
         if self.vt.shape[0] * self.k <= 8_000_000:
             dense = np.ascontiguousarray(self.active)
+            for start in range(0, mat.shape[0], chunk):
+                best.update(np.argmax(mat[start : start + chunk] @ dense, axis=1).tolist())
         else:
-            dense, chunk = self.vt, max(1, chunk // 4)
-        for start in range(0, mat.shape[0], chunk):
-            scores = mat[start : start + chunk] @ dense
-            best.update(np.argmax(scores[:, : self.k], axis=1).tolist())
+            best.update(_argmax_by_blocks(mat, self.vt, self.k).tolist())
         self.keep(np.array(sorted(best), dtype=np.int64))
 
     def policy_arrays(self, *, release: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """(K, S) vectors (read-only, so that :class:`AlphaVectorPolicy` keeps them without
-        a copy) and (K,) actions; ``release`` frees the set's own storage afterwards."""
-        vectors = np.ascontiguousarray(self.active.T)
-        vectors.flags.writeable = False
+        a copy) and (K,) actions.
+
+        With ``release``, a large set (above 8e6 entries) hands over its own storage, trimmed
+        to ``K`` vectors in place: the vectors are then the transpose of ``vt``, (K, S) in
+        Fortran order, and the set is left empty, so no second copy of it is made.
+        """
         actions = self.actions[: self.k].copy()
-        if release:
+        if release and self.vt.shape[0] * self.k > 8_000_000:
+            self._reshape(self.k)
+            vectors = self.vt[:, : self.k].T
             self.vt = np.zeros((self.vt.shape[0], 0))
             self.actions = self.actions[:0].copy()
             self.k = 0
+        else:
+            vectors = np.ascontiguousarray(self.active.T)
+        vectors.flags.writeable = False
         return vectors, actions
+
+
+def _argmax_by_blocks(mat: sp.csr_array, vt: np.ndarray, k: int, block: int = 256) -> np.ndarray:
+    """``argmax(mat @ vt[:, :k], axis=1)`` (the lowest index among ties), computed over
+    blocks of ``block`` vectors so that only one block is copied at a time."""
+    best_val = np.full(mat.shape[0], -np.inf)
+    best_idx = np.zeros(mat.shape[0], dtype=np.int64)
+    for start in range(0, k, block):
+        scores = mat @ np.ascontiguousarray(vt[:, start : min(start + block, k)])
+        arg = np.argmax(scores, axis=1)
+        val = scores[np.arange(scores.shape[0]), arg]
+        better = val > best_val
+        best_val[better] = val[better]
+        best_idx[better] = arg[better] + start
+    return best_idx
+
+
+@numba.njit(cache=True)
+def _respace_rows(flat: np.ndarray, n_rows: int, old: int, new: int, k: int) -> None:
+    """Move the first ``k`` entries of each row of a C-ordered (n_rows, old) array, stored
+    flat in ``flat``, to where they lie with rows of ``new`` entries (in place).
+
+    Growing, rows move up and are copied from the last one backwards; shrinking, they move
+    down and are copied from the first one forwards, so that no entry is overwritten
+    before it is moved (:func:`twolayer.pomdp.reference.respace_rows` is the reference).
+    """
+    if new > old:
+        for r in range(n_rows - 1, 0, -1):
+            for j in range(k - 1, -1, -1):
+                flat[r * new + j] = flat[r * old + j]
+    elif new < old:
+        for r in range(1, n_rows):
+            for j in range(k):
+                flat[r * new + j] = flat[r * old + j]
 
 
 def child_belief(
