@@ -380,7 +380,7 @@ def test_the_lower_bound_set_grows_keeps_and_hands_over_its_vectors_unchanged(
         alphas.add(vectors[-1], i % 4)
     assert alphas.vt.flags.owndata
     np.testing.assert_array_equal(alphas.active, np.array(vectors).T)
-    which = np.sort(rng.choice(alphas.k, size=alphas.k // 2 + 1, replace=False))
+    which = np.sort(rng.choice(alphas.k, size=alphas.k - 7, replace=False))
     alphas.keep(which)
     got, actions = alphas.policy_arrays(release=True)
     np.testing.assert_array_equal(got, np.array(vectors)[which])

@@ -790,21 +790,14 @@ class AlphaSet:
         so it is resized in place (``realloc``, which moves the pages of a large block
         without copying them) and its rows re-spaced by :func:`_respace_rows`, rather than
         copied into a new array next to the old one. When a view of ``vt`` is alive, numpy
-        refuses the in-place resize and the array is copied instead.
+        refuses the in-place resize and the array is copied instead; a small array (at
+        most 8e6 entries, 64 MB) is always copied.
         """
         n_s, old = self.vt.shape
-        try:
-            if cap > old:
-                self.vt.resize((n_s * cap,), refcheck=True)
-                _respace_rows(self.vt, n_s, old, cap, self.k)
-            else:
-                self.vt.shape = (n_s * old,)
-                _respace_rows(self.vt, n_s, old, cap, self.k)
-                self.vt.resize((n_s * cap,), refcheck=True)
-            self.vt.shape = (n_s, cap)
-        except ValueError:
+        if n_s * max(cap, old) <= 8_000_000 or not self._reshape_in_place(cap):
             bigger = np.zeros((n_s, cap))
-            bigger[:, : self.k] = self.vt.reshape(n_s, -1)[:, : self.k]
+            keep = min(self.k, cap)
+            bigger[:, :keep] = self.vt[:, :keep]
             self.vt = bigger
         self.actions = np.resize(self.actions, cap)
 
@@ -851,6 +844,28 @@ class AlphaSet:
         else:
             best.update(_argmax_by_blocks(mat, self.vt, self.k).tolist())
         self.keep(np.array(sorted(best), dtype=np.int64))
+
+    def _reshape_in_place(self, cap: int) -> bool:
+        """:meth:`_reshape` without a copy; False (nothing changed) where numpy refuses."""
+        n_s, old = self.vt.shape
+        if cap > old:
+            try:
+                self.vt.resize((n_s * cap,), refcheck=True)
+            except ValueError:
+                return False
+            _respace_rows(self.vt, n_s, old, cap, self.k)
+            self.vt.shape = (n_s, cap)
+            return True
+        flat = self.vt.reshape(-1)
+        _respace_rows(flat, n_s, old, cap, self.k)
+        del flat
+        try:
+            self.vt.resize((n_s * cap,), refcheck=True)
+            self.vt.shape = (n_s, cap)
+        except ValueError:
+            # Re-spaced but not shrunk: the first n_s * cap entries hold the rows.
+            self.vt = self.vt.reshape(-1)[: n_s * cap].reshape(n_s, cap)
+        return True
 
     def policy_arrays(self, *, release: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """(K, S) vectors (read-only, so that :class:`AlphaVectorPolicy` keeps them without
