@@ -259,3 +259,30 @@ def test_simulate_names_the_policy_file_whose_actions_the_model_lacks(
     code, _, err = run(capsys, "pomdp", "simulate", str(tiger), "p.alpha")
     assert code == 2
     assert err.startswith("twolayer: error: p.alpha: the policy uses action 5")
+
+
+def test_each_command_is_registered_by_the_module_main_imports_for_it() -> None:
+    from twolayer.cli import _MODULES, _command_module, build_parser
+
+    full = build_parser()._subparsers._group_actions[0].choices
+    assert set(_MODULES) <= set(full)
+    for command, module in _MODULES.items():
+        assert _command_module([command, "--help"]) == module
+        only = build_parser(module)._subparsers._group_actions[0].choices
+        assert command in only
+    assert _command_module(["--help"]) is None and _command_module(["unknown"]) is None
+
+
+def test_pomdp_info_of_a_small_model_loads_neither_scipy_nor_numba_nor_the_simulator(
+    tmp_path: Path,
+) -> None:
+    (tmp_path / "t.POMDP").write_text(TIGER)
+    code = (
+        "import sys; from twolayer.cli import main; main(['pomdp', 'info', 't.POMDP']); "
+        "print(sorted(m for m in ('scipy.sparse', 'numba', 'twolayer.sim', 'twolayer.cli.sim') "
+        "if m in sys.modules))"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, check=True
+    )
+    assert res.stdout.strip().splitlines()[-1] == "[]"

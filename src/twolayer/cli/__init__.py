@@ -2,10 +2,10 @@
 
 Each command group lives in its own module and registers its sub-parsers through a
 ``register(subparsers)`` function; :func:`main` dispatches to the ``func`` each parser sets.
-:func:`main` imports only the module of the command given (a group module imports its
-heavy dependencies, numpy, scipy and numba, inside the commands that use them), so that
-``twolayer pomdp info`` does not load the simulator; ``--help`` and unknown commands build
-the whole parser.
+:func:`main` imports only the module of the command given (``_MODULES``), so that
+``twolayer pomdp info`` does not load the simulator's command module (and ``cli/pomdp.py``
+imports numpy, scipy and numba inside the commands that use them); ``--help``, ``--version``
+and a command missing from ``_MODULES`` build the whole parser.
 Any :class:`~twolayer.errors.InputError` (or a missing file) becomes one line on stderr and
 exit code 2; an interrupt exits 130 after the command has saved what it had.
 """
