@@ -37,12 +37,15 @@ import zlib
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
 
 from twolayer.errors import InputError
-from twolayer.pomdp.model import POMDP, ROW_TOLERANCE, ModelError
+from twolayer.pomdp.model import _DENSE_LIMIT, POMDP, ROW_TOLERANCE, ModelError
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 __all__ = [
     "NormalisedRow",
@@ -76,6 +79,8 @@ _NUMBER_CHARS = frozenset("0123456789.eE+-")
 _NOT_NUMBER = str.maketrans("", "", "0123456789.eE+-")
 _TOKEN = re.compile(r"[^\s:]+|:")
 _COMMENT = re.compile(r"#[^\n]*")
+_CHUNK = 1 << 20
+"""Characters of text tokenised at a time (the chunk then runs on to the end of its line)."""
 
 
 class POMDPFormatError(InputError):
@@ -131,10 +136,26 @@ class _Tokens:
             text = text.replace("\r\n", "\n").replace("\r", "\n")
         self.text = text
         self.path = path
-        words = _COMMENT.sub("", text).replace(":", " : ").split()
+        # Split a megabyte of lines at a time and keep one string object per distinct token:
+        # a large file repeats few distinct words (RockSample_7_8: 3.3 million tokens), so the
+        # list holds pointers to shared strings instead of a new string per token.
+        words: list[str] = []
+        unique: dict[str, str] = {}
+        start = 0
+        while start < len(text):
+            end = text.find("\n", start + _CHUNK)
+            end = len(text) if end < 0 else end + 1
+            part = _COMMENT.sub("", text[start:end]).replace(":", " : ").split()
+            words.extend(map(unique.setdefault, part, part))
+            start = end
         self.n = len(words)
+        self.last_length = len(words[-1]) if words else 0
         words.extend([_EOF] * _PAD)
         self.words = words
+
+    def release(self) -> None:
+        """Drop the token list once the parser is done (errors need only the text)."""
+        self.words = []
 
     def positions(self, indices: Iterable[int]) -> dict[int, tuple[int, int]]:
         """``{token index: (line, column)}``, both 1-based; padding maps to the file's end."""
@@ -144,7 +165,7 @@ class _Tokens:
             # The end of the file: just after its last token.
             if self.n:
                 last_line, last_col = self.positions([self.n - 1])[self.n - 1]
-                end = (last_line, last_col + len(self.words[self.n - 1]))
+                end = (last_line, last_col + self.last_length)
             else:
                 end = (1, 1)
             out.update((idx, end) for idx in wanted if idx >= self.n)
@@ -166,7 +187,7 @@ class _Tokens:
 
     def error(self, index: int, message: str) -> POMDPFormatError:
         line, column = self.positions([index])[index]
-        if self.words[index] == _EOF:
+        if index >= self.n:
             message = f"unexpected end of file: {message}"
         return POMDPFormatError(message, path=self.path, line=line, column=column)
 
@@ -339,6 +360,7 @@ class _Parser:
 
     def names_or_count(self, i: int, what: str) -> tuple[int, tuple[str, ...], int]:
         words = self.words
+        what = what.rstrip(":")
         w = words[i]
         if _is_index(w):
             n = int(w)
@@ -356,6 +378,8 @@ class _Parser:
                 or (w == "start" and words[j + 1] in ("include", "exclude"))
             ):
                 break
+            if w == ":" and j == i:
+                raise self.fail(j, f"{what}: a second ':'; expected a count or names")
             if w == ":" or w == "*" or _is_index(w):
                 raise self.fail(j, f"{what}: {_shown(w)} cannot be a name")
             if w in seen:
@@ -537,6 +561,8 @@ class _Parser:
                     break
                 if kw in _PREAMBLE or kw == "start":
                     raise self.fail(i, f"'{kw}' must come before the T:, O: and R: entries")
+                if _is_number(kw) and raw.entry_tokens:
+                    raise self.extra_number(i, raw)
                 raise self.fail(i, f"expected a T:, O: or R: entry, found {_shown(kw)}")
             new_entry(i)
             a = ac.get(words[i + 2])
@@ -589,6 +615,31 @@ class _Parser:
         T.finish(self.values_at(T.flat_tokens, "the probability", True), starts)
         O.finish(self.values_at(O.flat_tokens, "the probability", True), starts)
         R.finish(self.values_at(R.flat_tokens, "the reward", False), starts)
+
+    def extra_number(self, i: int, raw: _Raw) -> POMDPFormatError:
+        """The error for a number at token ``i`` where an entry should start: the entry
+        before it has too many numbers. When that entry's numbers are laid out one row per
+        line, the first line with more numbers than a row is the one named."""
+        words = self.words
+        entry = raw.entry_tokens[-1]
+        kw = words[entry]
+        width = self.n_states if kw == "T" else raw.n_observations
+        first = i
+        while first > entry and _is_number(words[first - 1]):
+            first -= 1
+        where = self.tok.positions(range(first, i + 1))
+        lines = [where[k][0] for k in range(first, i + 1)]
+        for line in dict.fromkeys(lines):
+            on_line = [k for k, n in zip(range(first, i + 1), lines, strict=True) if n == line]
+            if len(on_line) > width and line != lines[-1]:
+                return self.fail(
+                    on_line[width],
+                    f"{kw}: {len(on_line)} numbers on this line, but a row has {width} "
+                    "(the entry has more numbers than it takes)",
+                )
+        return self.fail(
+            i, f"{kw}: a number after the entry's last value (it has more numbers than it takes)"
+        )
 
     def row(self, j: int, kw: str, a: int, s: int, cols: int, raw: _Raw) -> int:
         """``T: a : s`` / ``O: a : s'`` followed by ``uniform``, ``reset`` or ``cols`` numbers."""
@@ -882,7 +933,15 @@ def _start(raw: _Raw, tok: _Tokens, normalised: list) -> np.ndarray:
     return start
 
 
+def _dense(table: _Table, n_a: int, n_rows: int, n_cols: int) -> np.ndarray:
+    out = np.zeros((n_a, n_rows, n_cols))
+    out[table.a, table.row, table.col] = table.p
+    return out
+
+
 def _csr(table: _Table, n_a: int, n_rows: int, n_cols: int) -> tuple[sp.csr_array, ...]:
+    import scipy.sparse as sp
+
     out = []
     bounds = np.searchsorted(table.a, np.arange(n_a + 1))
     for a in range(n_a):
@@ -965,10 +1024,13 @@ def _build(raw: _Raw, tok: _Tokens) -> POMDP:
             ),
             stacklevel=4,
         )
+    # The storage that POMDP.from_arrays would choose, built directly: a small model never
+    # passes through scipy.sparse (which takes longer to import than the file to read).
+    stack = _dense if n_s <= _DENSE_LIMIT else _csr
     try:
         return POMDP.from_arrays(
-            _csr(T, n_a, n_s, n_s),
-            _csr(O, n_a, n_s, n_z),
+            stack(T, n_a, n_s, n_s),
+            stack(O, n_a, n_s, n_z),
             R,
             raw.discount,
             start,
@@ -990,8 +1052,9 @@ def parse_pomdp(text: str, path: str = "<string>") -> POMDP:
     :class:`ProbabilityNormalisedWarning` when rows were normalised.
     """
     tok = _Tokens(text, str(path))
-    parser = _Parser(tok)
-    return _build(parser.parse(), tok)
+    raw = _Parser(tok).parse()
+    tok.release()
+    return _build(raw, tok)
 
 
 def read_pomdp_text(path: str | Path) -> str:
@@ -1042,6 +1105,8 @@ def _check_names(names: tuple[str, ...], prefix: str, what: str) -> str:
 
 
 def _rows(kind: str, matrices: tuple | np.ndarray, out: list[str]) -> None:
+    import scipy.sparse as sp
+
     for a in range(len(matrices)):
         m = sp.csr_array(matrices[a])
         n_rows, n_cols = m.shape
