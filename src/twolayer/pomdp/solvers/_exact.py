@@ -117,8 +117,13 @@ class Context:
     deadline: float | None
     tol: float = DEFAULT_TOL
     pool: deque[np.ndarray] = field(default_factory=lambda: deque(maxlen=_POOL_SIZE))
+    """The last :data:`_POOL_SIZE` LP witness beliefs, oldest first (add with :meth:`remember`)."""
     anchors: np.ndarray | None = None
     """(K, S): a belief where each vector of the last epoch's set is best."""
+    _inverses: np.ndarray | None = None
+    """(A, Z, S, S): the pseudo-inverses of ``M[a, o]^T`` (built on first use)."""
+    _points: np.ndarray | None = None
+    """:meth:`points` until the pool or the anchors change."""
 
     @property
     def n_states(self) -> int:
@@ -138,10 +143,23 @@ class Context:
 
     def points(self) -> np.ndarray:
         """The pooled witness beliefs and the anchors, (M, S) (M may be 0)."""
-        parts = [np.array(self.pool)] if self.pool else []
-        if self.anchors is not None:
-            parts.append(self.anchors)
-        return np.vstack(parts) if parts else np.empty((0, self.n_states))
+        if self._points is None:
+            parts = [np.array(self.pool)] if self.pool else []
+            if self.anchors is not None:
+                parts.append(self.anchors)
+            self._points = np.vstack(parts) if parts else np.empty((0, self.n_states))
+        return self._points
+
+    def remember(self, beliefs: list[np.ndarray]) -> None:
+        """Add LP witness beliefs to the pool."""
+        if beliefs:
+            self.pool.extend(beliefs)
+            self._points = None
+
+    def set_anchors(self, anchors: np.ndarray) -> None:
+        """Replace the anchors (one belief per vector of the new epoch's set)."""
+        self.anchors = anchors
+        self._points = None
 
     def preimages(self, a: int, o: int) -> np.ndarray:
         """Beliefs ``b`` with ``M[a, o]^T b`` proportional to an anchor, (M, S), clipped to
@@ -154,7 +172,9 @@ class Context:
         """
         if self.anchors is None:
             return np.empty((0, self.n_states))
-        raw = np.linalg.lstsq(self.operators[a, o].T, self.anchors.T, rcond=None)[0].T
+        if self._inverses is None:
+            self._inverses = np.linalg.pinv(np.swapaxes(self.operators, 2, 3))
+        raw = self.anchors @ self._inverses[a, o].T  # the least-squares (min-norm) inverse
         np.clip(raw, 0.0, None, out=raw)
         total = raw.sum(axis=1)
         ok = total > 0
@@ -188,7 +208,7 @@ class Context:
             tick=self.tick,
             witness_of=witness_of,
         )
-        self.pool.extend(found)
+        self.remember(found)
         return kept
 
 
@@ -348,7 +368,7 @@ def _accelerate(
     both = np.vstack(parts)
     beliefs: dict[int, np.ndarray] = {}
     kept = ctx.prune(both, witness_of=beliefs)
-    ctx.anchors = np.array([beliefs[int(k)] for k in kept])
+    ctx.set_anchors(np.array([beliefs[int(k)] for k in kept]))
     return both[kept]
 
 
@@ -481,6 +501,7 @@ def solve_exact(model: POMDP, opts: Options, backup: Backup, *, stages: int, nam
             "stop_delta": opts.stop_delta,
             "epoch_values": tuple(values_b0),
             "epoch_seconds": tuple(epoch_seconds),
+            "lp_fallbacks": ctx.lp.fallbacks,
         },
     )
     return Solution(policy=policy, stats=stats, lower=lower, upper=upper, graph=graph)
@@ -494,5 +515,5 @@ def vectors_per_action(
     union = VectorSet.concat(parts)
     beliefs: dict[int, np.ndarray] = {}
     keep = ctx.prune(union.vectors, epsilon, witness_of=beliefs)
-    ctx.anchors = np.array([beliefs[int(k)] for k in keep])
+    ctx.set_anchors(np.array([beliefs[int(k)] for k in keep]))
     return union.take(keep)

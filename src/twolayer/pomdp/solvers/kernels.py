@@ -37,7 +37,7 @@ from collections.abc import Callable
 import numpy as np
 from numba import njit
 
-from twolayer.pomdp.solvers.lp import RegionLP
+from twolayer.pomdp.solvers.lp import RegionLP, _certify, _game_simplex, accepted
 
 __all__ = [
     "DEFAULT_TOL",
@@ -48,6 +48,7 @@ __all__ = [
     "dominated",
     "dominated_reference",
     "lark_filter",
+    "lark_filter_reference",
     "max_min_distance",
     "projection",
     "projection_operators",
@@ -237,6 +238,176 @@ def max_min_distance(a: np.ndarray, b: np.ndarray) -> float:
 
 
 # ---- Lark's filter -----------------------------------------------------------------------
+_DONE, _PAUSE, _FALLBACK = 0, 1, 2
+"""Why :func:`_lark_loop` returned: queue empty, LP budget spent, an LP for HiGHS."""
+
+_LP_BATCH = 64
+"""LPs between two deadline checks of :func:`lark_filter`."""
+
+
+@njit(cache=True)
+def _best_open(v: np.ndarray, open_: np.ndarray, belief: np.ndarray, tol: float) -> int:
+    """Index of the best open vector at ``belief`` (the tie-break of :func:`best_at`)."""
+    n, n_s = v.shape
+    values = np.dot(v, belief)
+    top = -np.inf
+    for k in range(n):
+        if open_[k] and values[k] > top:
+            top = values[k]
+    best = -1
+    for k in range(n):
+        if not open_[k] or values[k] < top - tol:
+            continue
+        if best < 0:
+            best = k
+            continue
+        for s in range(n_s):
+            if v[k, s] > v[best, s]:
+                best = k
+                break
+            if v[k, s] < v[best, s]:
+                break
+    return best
+
+
+@njit(cache=True)
+def _covered(rows: np.ndarray, n_rows: int, c: np.ndarray, tol: float) -> bool:
+    """Whether a row of ``rows[:n_rows]`` is at least ``c - tol`` in every state."""
+    n_s = c.shape[0]
+    for j in range(n_rows):
+        ok = True
+        for s in range(n_s):
+            if rows[j, s] < c[s] - tol:
+                ok = False
+                break
+        if ok:
+            return True
+    return False
+
+
+@njit(cache=True)
+def _decide(
+    sub: np.ndarray,
+    kept: np.ndarray,
+    open_: np.ndarray,
+    rows: np.ndarray,
+    n_rows: int,
+    witness: np.ndarray,
+    found: np.ndarray,
+    n_found: int,
+    i: int,
+    gain: float,
+    belief: np.ndarray,
+    threshold: float,
+    tol: float,
+) -> tuple[int, int]:
+    """Lark's step for candidate ``i`` whose LP gave ``gain`` at ``belief``: drop ``i``, or
+    keep the open vector that is best at ``belief`` (``i`` then stays open unless it is that
+    vector). Returns the new ``(n_rows, n_found)``."""
+    if gain <= threshold:
+        open_[i] = False
+        return n_rows, n_found
+    winner = _best_open(sub, open_, belief, tol)
+    # Confirm the claim in plain arithmetic at the witness belief.
+    real = np.dot(sub[winner], belief) - np.max(np.dot(rows[:n_rows], belief))
+    if real <= threshold:
+        open_[i] = False
+        return n_rows, n_found
+    kept[winner] = True
+    open_[winner] = False
+    rows[n_rows] = sub[winner]
+    witness[winner] = belief
+    found[n_found] = winner
+    return n_rows + 1, n_found + 1
+
+
+@njit(cache=True)
+def _lark_loop(
+    sub: np.ndarray,
+    kept: np.ndarray,
+    open_: np.ndarray,
+    rows: np.ndarray,
+    n_rows: int,
+    witness: np.ndarray,
+    found: np.ndarray,
+    n_found: int,
+    threshold: float,
+    tol: float,
+    start: int,
+    budget: int,
+    max_iter: int,
+) -> tuple[int, int, int, int, int]:
+    """Lark's filter over the open candidates from index ``start`` on, in index order.
+
+    Returns ``(why, index, n_rows, n_found, lps)``: ``why`` is ``_DONE``, ``_PAUSE`` (after
+    ``budget`` LPs; resume from ``index``) or ``_FALLBACK`` (the LP of candidate ``index``
+    was not settled by :func:`~twolayer.pomdp.solvers.lp.game_simplex`).
+    """
+    n, n_s = sub.shape
+    belief = np.empty(n_s)
+    mix = np.empty(rows.shape[0])
+    lps = 0
+    i = start
+    while True:
+        while i < n and not open_[i]:
+            i += 1
+        if i == n:
+            return _DONE, i, n_rows, n_found, lps
+        if lps >= budget:
+            return _PAUSE, i, n_rows, n_found, lps
+        c = sub[i]
+        if _covered(rows, n_rows, c, tol):  # advantage <= tol: no LP needed
+            open_[i] = False
+            continue
+        status = _game_simplex(rows, n_rows, c, belief, mix, max_iter)
+        lps += 1
+        if status != 0:
+            return _FALLBACK, i, n_rows, n_found, lps
+        lower, upper = _certify(rows, n_rows, c, belief, mix)
+        if not accepted(lower, upper, threshold):
+            return _FALLBACK, i, n_rows, n_found, lps
+        n_rows, n_found = _decide(
+            sub, kept, open_, rows, n_rows, witness, found, n_found, i, lower, belief,
+            threshold, tol,
+        )
+
+
+def _probe_pass(
+    sub: np.ndarray, probe: np.ndarray, threshold: float, tol: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(kept (K,) bool, winners (P,), clear)``: the best vector at each probe belief and the
+    probes (indices) where it wins by more than ``threshold``; their winners are kept (and
+    the first probe's winner when no probe is clear)."""
+    kept = np.zeros(sub.shape[0], dtype=bool)
+    winners = best_at(sub, probe, tol)
+    # A probe keeps its winner only if it wins by more than the threshold; near-ties are
+    # left to the LP, so that what is kept does not depend on where the probes happen to be.
+    values = probe @ sub.T
+    index = np.arange(probe.shape[0])
+    top = values[index, winners]
+    values[index, winners] = -np.inf
+    clear = np.flatnonzero(top - values.max(axis=1) > threshold)
+    kept[winners[clear]] = True
+    if not kept.any():
+        kept[winners[0]] = True
+    return kept, winners, clear
+
+
+def _record_probes(
+    witness_of: dict[int, np.ndarray] | None,
+    alive: np.ndarray,
+    probe: np.ndarray,
+    winners: np.ndarray,
+    clear: np.ndarray,
+) -> None:
+    if witness_of is None:
+        return
+    for p in clear[::-1]:
+        witness_of[int(alive[winners[p]])] = probe[p]
+    if not clear.size:
+        witness_of[int(alive[winners[0]])] = probe[0]
+
+
 def lark_filter(
     vectors: np.ndarray,
     lp: RegionLP,
@@ -251,71 +422,106 @@ def lark_filter(
     """Indices (sorted) of the parsimonious subset of ``vectors`` (K, S).
 
     ``points`` (M, S) are beliefs whose best vectors are kept without an LP (the simplex
-    corners are always added). ``lp`` is reset and reused; its row count grows with the kept
-    set. Each witness belief found by an LP is appended to ``witnesses`` when given (the
-    caller's pool for later calls). ``tick`` is called before each LP (a deadline check).
-    A vector is dropped when its advantage over the kept set is at most ``max(epsilon, tol)``.
+    corners are always added). The LP loop runs in numba (:func:`_lark_loop`, the fast
+    simplex of :mod:`~twolayer.pomdp.solvers.lp`); an LP that it cannot settle goes to
+    ``lp`` (HiGHS), and ``lp.solves`` / ``lp.fallbacks`` count them all. Each witness belief
+    found by an LP is appended to ``witnesses`` when given (the caller's pool for later
+    calls). ``tick`` is called every :data:`_LP_BATCH` LPs (a deadline check). A vector is
+    dropped when its advantage over the kept set is at most ``max(epsilon, tol)``.
     ``witness_of``, when given, receives a belief for every kept index at which that vector
-    is best (a probe point or an LP witness).
+    is best (a probe point or an LP witness). :func:`lark_filter_reference` is the same
+    filter with every LP solved by HiGHS, one Python step at a time.
     """
     v = np.ascontiguousarray(vectors, dtype=np.float64)
     n, n_s = v.shape
-    corners = np.eye(n_s)
     alive = np.arange(n) if n <= 1 else np.flatnonzero(~dominated(v, tol))
     if alive.size <= 1:
         if witness_of is not None and alive.size:
             witness_of[int(alive[0])] = np.full(n_s, 1.0 / n_s)
         return alive
-    sub = v[alive]
+    sub = np.ascontiguousarray(v[alive])
+    corners = np.eye(n_s)
     probe = corners if points is None or len(points) == 0 else np.vstack([corners, points])
     threshold = max(float(epsilon), float(tol))
-    kept = np.zeros(alive.size, dtype=bool)
-    winners = best_at(sub, probe, tol)
-    # A probe keeps its winner only if it wins by more than the threshold; near-ties are
-    # left to the LP, so that what is kept does not depend on where the probes happen to be.
-    values = probe @ sub.T
-    rows = np.arange(probe.shape[0])
-    top = values[rows, winners]
-    values[rows, winners] = -np.inf
-    clear = np.flatnonzero(top - values.max(axis=1) > threshold)
-    kept[winners[clear]] = True
-    if not kept.any():
-        kept[winners[0]] = True
-    if witness_of is not None:
-        for p in clear[::-1]:
-            witness_of[int(alive[winners[p]])] = probe[p]
-        if not clear.size:
-            witness_of[int(alive[winners[0]])] = probe[0]
-    lp.reset()
-    lp.add_rows(sub[kept])
-    queue = list(np.flatnonzero(~kept)[::-1])
+    kept, winners, clear = _probe_pass(sub, probe, threshold, tol)
+    _record_probes(witness_of, alive, probe, winners, clear)
     open_ = ~kept
-    while queue:
-        i = queue[-1]
+    rows = np.empty((alive.size, n_s))
+    n_rows = int(kept.sum())
+    rows[:n_rows] = sub[kept]
+    witness = np.empty((alive.size, n_s))
+    found = np.empty(alive.size, dtype=np.int64)
+    n_found = 0
+    index = 0
+    while True:
+        why, index, n_rows, n_found, lps = _lark_loop(
+            sub, kept, open_, rows, n_rows, witness, found, n_found, threshold, tol, index,
+            _LP_BATCH, lp.max_iter,
+        )
+        lp.solves += lps
+        if why == _FALLBACK:
+            lp.solves -= 1  # counted again by the HiGHS solve
+            lp.reset()
+            lp.add_rows(rows[:n_rows])
+            gain, belief = lp.highs_advantage(sub[index])
+            lp.solves += 1
+            n_rows, n_found = _decide(
+                sub, kept, open_, rows, n_rows, witness, found, n_found, index, gain,
+                belief, threshold, tol,
+            )
+        if why == _DONE:
+            break
         if tick is not None:
             tick()
-        gain, belief = lp.advantage(sub[i])
-        if gain <= threshold:
-            queue.pop()
-            open_[i] = False
-            continue
-        candidates = np.flatnonzero(open_)
-        winner = int(candidates[best_at(sub[candidates], belief[None, :], tol)[0]])
-        # Confirm the LP's claim in plain arithmetic at the witness belief.
-        real = float(sub[winner] @ belief - np.max(sub[kept] @ belief))
-        if real <= threshold:
-            queue.pop()
-            open_[i] = False
-            continue
-        kept[winner] = True
-        open_[winner] = False
-        lp.add_row(sub[winner])
-        if witnesses is not None:
-            witnesses.append(belief)
-        if witness_of is not None:
-            witness_of[int(alive[winner])] = belief
-        if winner == i:
-            queue.pop()
-        else:
-            queue.remove(winner)
+    order = found[:n_found]
+    if witnesses is not None:
+        witnesses.extend(witness[order])
+    if witness_of is not None:
+        for k in order:
+            witness_of[int(alive[k])] = witness[k]
+    return np.sort(alive[kept])
+
+
+def lark_filter_reference(
+    vectors: np.ndarray,
+    lp: RegionLP,
+    *,
+    epsilon: float = 0.0,
+    tol: float = DEFAULT_TOL,
+    points: np.ndarray | None = None,
+    witness_of: dict[int, np.ndarray] | None = None,
+) -> np.ndarray:
+    """Reference for :func:`lark_filter`: the same passes in Python, every LP by HiGHS."""
+    v = np.ascontiguousarray(vectors, dtype=np.float64)
+    n, n_s = v.shape
+    alive = np.arange(n) if n <= 1 else np.flatnonzero(~dominated_reference(v, tol))
+    if alive.size <= 1:
+        if witness_of is not None and alive.size:
+            witness_of[int(alive[0])] = np.full(n_s, 1.0 / n_s)
+        return alive
+    sub = v[alive]
+    corners = np.eye(n_s)
+    probe = corners if points is None or len(points) == 0 else np.vstack([corners, points])
+    threshold = max(float(epsilon), float(tol))
+    kept, winners, clear = _probe_pass(sub, probe, threshold, tol)
+    _record_probes(witness_of, alive, probe, winners, clear)
+    open_ = ~kept
+    for i in range(alive.size):
+        while open_[i]:
+            lp.reset()
+            lp.add_rows(sub[kept])
+            gain, belief = lp.highs_advantage(sub[i])
+            if gain <= threshold:
+                open_[i] = False
+                break
+            candidates = np.flatnonzero(open_)
+            winner = int(candidates[best_at_reference(sub[candidates], belief[None, :], tol)[0]])
+            real = float(sub[winner] @ belief - np.max(sub[kept] @ belief))
+            if real <= threshold:
+                open_[i] = False
+                break
+            kept[winner] = True
+            open_[winner] = False
+            if witness_of is not None:
+                witness_of[int(alive[winner])] = belief
     return np.sort(alive[kept])

@@ -89,7 +89,7 @@ def _q_set(ctx: Context, sets: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray
         members[best] = new
         stack = np.vstack([stack, new])
         lp.add_row(new)
-        ctx.pool.append(belief)
+        ctx.remember([belief])
         if best == nb:
             agenda.pop()
         seen.add(best)
