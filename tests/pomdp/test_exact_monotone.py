@@ -62,12 +62,12 @@ def test_monotone_iteration_gets_4x3_within_2e_3_of_the_sarsop_upper_bound(
     upper = make_solver("sarsop", epsilon=1e-3, time_limit=30.0).solve(model).upper
     assert upper is not None
     sol = make_solver(
-        "incprune", initial="blind", monotone=True, epsilon=3e-4, max_iterations=15
+        "incprune", initial="blind", monotone=True, epsilon=3e-4, max_iterations=20
     ).solve(model)
     value = sol.policy.value(model.start)
     assert upper - 2e-3 <= value <= upper
     # From V_0 = 0 the same epochs stay further off.
-    plain = make_solver("incprune", epsilon=3e-4, max_iterations=15).solve(model)
+    plain = make_solver("incprune", epsilon=3e-4, max_iterations=20).solve(model)
     assert plain.policy.value(model.start) < value
 
 

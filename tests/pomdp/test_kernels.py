@@ -96,8 +96,8 @@ def test_lark_filter_drops_a_vector_dominated_only_by_a_convex_combination() -> 
     low = np.vstack([corners, [0.3, 0.3, 0.3]])  # below the surface (1/3 at the centre)
     high = np.vstack([corners, [0.4, 0.4, 0.4]])  # above it near the centre
     assert dominated(low).sum() == 0  # not pointwise dominated by any single corner
-    np.testing.assert_array_equal(lark_filter(low, RegionLP(3)), [0, 1, 2])
-    np.testing.assert_array_equal(lark_filter(high, RegionLP(3)), [0, 1, 2, 3])
+    np.testing.assert_array_equal(lark_filter(low, RegionLP(3)).kept, [0, 1, 2])
+    np.testing.assert_array_equal(lark_filter(high, RegionLP(3)).kept, [0, 1, 2, 3])
 
 
 def test_lark_filter_keeps_exactly_the_vectors_with_a_positive_advantage() -> None:
@@ -105,7 +105,7 @@ def test_lark_filter_keeps_exactly_the_vectors_with_a_positive_advantage() -> No
     lp = RegionLP(4)
     for _ in range(3):
         v = rng.normal(size=(40, 4))
-        kept = set(lark_filter(v, lp).tolist())
+        kept = set(lark_filter(v, lp).kept.tolist())
         for i in range(v.shape[0]):
             others = np.delete(v, i, axis=0)
             useful = _scipy_advantage(v[i], others) > 1e-7
@@ -115,7 +115,7 @@ def test_lark_filter_keeps_exactly_the_vectors_with_a_positive_advantage() -> No
 def test_lark_filter_preserves_the_value_function() -> None:
     rng = np.random.default_rng(6)
     v = rng.normal(size=(60, 3))
-    kept = lark_filter(v, RegionLP(3))
+    kept = lark_filter(v, RegionLP(3)).kept
     beliefs = rng.dirichlet(np.ones(3), size=2000)
     np.testing.assert_allclose(_upper(v[kept], beliefs), _upper(v, beliefs), atol=1e-12)
 
@@ -127,8 +127,8 @@ def test_epsilon_pruning_loses_at_most_epsilon_anywhere() -> None:
     u = np.abs(rng.normal(size=(80, 3)))
     v = u / np.linalg.norm(u, axis=1, keepdims=True)
     eps = 0.01
-    kept = lark_filter(v, RegionLP(3), epsilon=eps)
-    exact = lark_filter(v, RegionLP(3))
+    kept = lark_filter(v, RegionLP(3), epsilon=eps).kept
+    exact = lark_filter(v, RegionLP(3)).kept
     assert len(kept) < len(exact)
     # The worst loss is attained at a vertex of the kept surface; check every dropped vector
     # by LP as well as on random beliefs.

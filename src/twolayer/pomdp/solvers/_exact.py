@@ -57,6 +57,7 @@ from twolayer.pomdp.solvers._pointbased import blind_lower_bound, prepare
 from twolayer.pomdp.solvers.base import Solution, SolveStats
 from twolayer.pomdp.solvers.kernels import (
     DEFAULT_TOL,
+    Pruned,
     lark_filter,
     max_min_distance,
     projection,
@@ -124,6 +125,10 @@ class Context:
     """(A, Z, S, S): the pseudo-inverses of ``M[a, o]^T`` (built on first use)."""
     _points: np.ndarray | None = None
     """:meth:`points` until the pool or the anchors change."""
+    _preimages: list[list[np.ndarray]] | None = None
+    """:meth:`preimages` of every ``(a, o)`` until the anchors change."""
+    _probes: dict[tuple[int, int] | None, np.ndarray] = field(default_factory=dict)
+    """:meth:`probes` until the pool or the anchors change."""
 
     @property
     def n_states(self) -> int:
@@ -148,18 +153,34 @@ class Context:
             if self.anchors is not None:
                 parts.append(self.anchors)
             self._points = np.vstack(parts) if parts else np.empty((0, self.n_states))
+            self._probes.clear()
         return self._points
 
-    def remember(self, beliefs: list[np.ndarray]) -> None:
-        """Add LP witness beliefs to the pool."""
-        if beliefs:
+    def probes(self, key: tuple[int, int] | None = None) -> np.ndarray:
+        """The probe beliefs of a prune, (M, S): the simplex corners, :meth:`points` and, for
+        the projection set ``key = (a, o)``, its :meth:`preimages`."""
+        points = self.points()
+        found = self._probes.get(key)
+        if found is None:
+            parts = [np.eye(self.n_states), points]
+            if key is not None:
+                parts.append(self.preimages(*key))
+            found = self._probes[key] = np.vstack(parts)
+        return found
+
+    def remember(self, beliefs: np.ndarray | list[np.ndarray]) -> None:
+        """Add LP witness beliefs (L, S) to the pool."""
+        if len(beliefs):
             self.pool.extend(beliefs)
             self._points = None
+            self._probes.clear()
 
     def set_anchors(self, anchors: np.ndarray) -> None:
         """Replace the anchors (one belief per vector of the new epoch's set)."""
         self.anchors = anchors
         self._points = None
+        self._preimages = None
+        self._probes.clear()
 
     def preimages(self, a: int, o: int) -> np.ndarray:
         """Beliefs ``b`` with ``M[a, o]^T b`` proportional to an anchor, (M, S), clipped to
@@ -172,13 +193,17 @@ class Context:
         """
         if self.anchors is None:
             return np.empty((0, self.n_states))
-        if self._inverses is None:
-            self._inverses = np.linalg.pinv(np.swapaxes(self.operators, 2, 3))
-        raw = self.anchors @ self._inverses[a, o].T  # the least-squares (min-norm) inverse
-        np.clip(raw, 0.0, None, out=raw)
-        total = raw.sum(axis=1)
-        ok = total > 0
-        return raw[ok] / total[ok, None]
+        if self._preimages is None:
+            if self._inverses is None:
+                self._inverses = np.linalg.pinv(np.swapaxes(self.operators, 2, 3))
+            # The least-squares (min-norm) inverse, for every (a, o) at once: (A, Z, K, S).
+            raw = np.einsum("azst,kt->azks", self._inverses, self.anchors)
+            np.clip(raw, 0.0, None, out=raw)
+            total = raw.sum(axis=3)
+            ok = total > 0
+            raw[ok] /= total[ok][:, None]
+            self._preimages = [[raw[i, j][ok[i, j]] for j in range(ok.shape[1])] for i in range(ok.shape[0])]
+        return self._preimages[a][o]
 
     def project(self, previous: np.ndarray) -> np.ndarray:
         """Projection sets of the previous vectors, (A, Z, K, S)."""
@@ -189,27 +214,22 @@ class Context:
         vectors: np.ndarray,
         epsilon: float = 0.0,
         *,
-        points: np.ndarray | None = None,
-        witness_of: dict[int, np.ndarray] | None = None,
-    ) -> np.ndarray:
-        """Indices of the parsimonious subset (Lark's filter with the pooled beliefs, the
-        anchors and ``points``)."""
-        found: list[np.ndarray] = []
-        probe = self.points()
-        if points is not None and len(points):
-            probe = np.vstack([probe, points])
-        kept = lark_filter(
+        projection: tuple[int, int] | None = None,
+    ) -> Pruned:
+        """The parsimonious subset (Lark's filter with :meth:`probes` as probe beliefs; give
+        ``projection = (a, o)`` when pruning that projection set); its LP witness beliefs
+        join the pool."""
+        pruned = lark_filter(
             vectors,
             self.lp,
             epsilon=epsilon,
             tol=self.tol,
-            points=probe,
-            witnesses=found,
+            points=self.probes(projection),
             tick=self.tick,
-            witness_of=witness_of,
+            corners=False,
         )
-        self.remember(found)
-        return kept
+        self.remember(pruned.found)
+        return pruned
 
 
 class Backup(Protocol):
@@ -366,10 +386,9 @@ def _accelerate(
     if len(parts) == 1:
         return current.vectors
     both = np.vstack(parts)
-    beliefs: dict[int, np.ndarray] = {}
-    kept = ctx.prune(both, witness_of=beliefs)
-    ctx.set_anchors(np.array([beliefs[int(k)] for k in kept]))
-    return both[kept]
+    pruned = ctx.prune(both)
+    ctx.set_anchors(pruned.beliefs)
+    return both[pruned.kept]
 
 
 def _nearest(targets: np.ndarray, queries: np.ndarray) -> np.ndarray:
@@ -410,7 +429,7 @@ def solve_exact(model: POMDP, opts: Options, backup: Backup, *, stages: int, nam
         if gamma >= 1.0:
             raise InputError(f"{name}: initial='blind' needs a discount below 1")
         start_set = blind_lower_bound(prepare(dense), tol=1e-12)
-        previous = start_set[ctx.prune(start_set)]
+        previous = start_set[ctx.prune(start_set).kept]
     else:
         previous = np.zeros((1, dense.n_states))
     values_b0: list[float] = []
@@ -513,7 +532,6 @@ def vectors_per_action(
     """``prune(U_a build(a))``: the last step that every exact backup shares."""
     parts = [build(a) for a in range(ctx.n_actions)]
     union = VectorSet.concat(parts)
-    beliefs: dict[int, np.ndarray] = {}
-    keep = ctx.prune(union.vectors, epsilon, witness_of=beliefs)
-    ctx.set_anchors(np.array([beliefs[int(k)] for k in keep]))
-    return union.take(keep)
+    pruned = ctx.prune(union.vectors, epsilon)
+    ctx.set_anchors(pruned.beliefs)
+    return union.take(pruned.kept)

@@ -39,13 +39,13 @@ def _backup(ctx: Context, previous: np.ndarray, epsilon: float) -> VectorSet:
     n_z = ctx.n_observations
 
     def build(a: int) -> VectorSet:
-        keep = ctx.prune(gamma[a, 0], points=ctx.preimages(a, 0))
+        keep = ctx.prune(gamma[a, 0], projection=(a, 0)).kept
         vectors = gamma[a, 0][keep]
         choices = keep[:, None]
         for o in range(1, n_z):
-            ko = ctx.prune(gamma[a, o], points=ctx.preimages(a, o))
+            ko = ctx.prune(gamma[a, o], projection=(a, o)).kept
             summed = cross_sum(vectors, gamma[a, o][ko])
-            pick = ctx.prune(summed, epsilon)
+            pick = ctx.prune(summed, epsilon).kept
             left, right = np.divmod(pick, ko.size)
             vectors = summed[pick]
             choices = np.hstack([choices[left], ko[right][:, None]])

@@ -103,7 +103,7 @@ def _backup(ctx: Context, previous: np.ndarray, epsilon: float) -> VectorSet:
     n_z = ctx.n_observations
 
     def build(a: int) -> VectorSet:
-        keeps = [ctx.prune(gamma[a, o], points=ctx.preimages(a, o)) for o in range(n_z)]
+        keeps = [ctx.prune(gamma[a, o], projection=(a, o)).kept for o in range(n_z)]
         vectors, local = _q_set(ctx, [gamma[a, o][k] for o, k in enumerate(keeps)])
         choices = np.stack([keeps[o][local[:, o]] for o in range(n_z)], axis=1)
         return VectorSet(vectors, np.full(len(vectors), a, dtype=np.int64), choices)
