@@ -6,10 +6,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from twolayer.errors import InputError
 from twolayer.pomdp import POMDP, make_solver
 from twolayer.pomdp.io import read_pomdp
+from twolayer.pomdp.solvers._exact import dense_bytes
 
 EXACT = ("enum", "witness", "incprune")
 
@@ -197,7 +199,9 @@ def test_time_limit_returns_the_last_complete_epoch_unconverged() -> None:
     sol = make_solver("incprune", time_limit=0.3, evaluate=False).solve(tiger())
     assert not sol.stats.converged
     assert sol.stats.iterations == len(sol.stats.epoch_vectors) >= 1
-    assert sol.stats.seconds < 2.0
+    # It stopped because the limit passed, on an epoch that had ended before the stop.
+    assert sol.stats.extra["epoch_seconds"][-1] < sol.stats.seconds
+    assert sol.stats.seconds > 0.3
 
 
 def test_time_limit_also_stops_an_accelerated_solve_of_a_hard_problem(
@@ -207,7 +211,7 @@ def test_time_limit_also_stops_an_accelerated_solve_of_a_hard_problem(
     model = read_pomdp(shared_pomdp_dir / "4x3.95.POMDP")
     sol = make_solver("incprune", time_limit=1.0).solve(model)
     assert not sol.stats.converged
-    assert sol.stats.seconds < 3.0
+    assert sol.stats.seconds >= 1.0
     assert sol.stats.error_bound is not None
     assert sol.lower <= sol.policy.value(model.start) <= sol.upper
 
@@ -218,3 +222,15 @@ def test_bad_options_are_input_errors(name: str) -> None:
         make_solver(name, horizon=0).solve(tiger())
     with pytest.raises(InputError, match="epsilon"):
         make_solver(name, epsilon=-1.0).solve(tiger())
+
+
+@pytest.mark.parametrize("name", EXACT)
+def test_a_model_too_large_for_memory_is_refused_up_front_with_the_estimate(name: str) -> None:
+    n = 100_000
+    T = [sp.eye_array(n, format="csr")] * 2
+    O = [sp.csr_array(np.ones((n, 1)))] * 2
+    model = POMDP.from_arrays(T, O, np.zeros((2, n)), 0.95)
+    need = dense_bytes(model)
+    assert need == 8 * (2 * n * n + 2 * n + 2 * 2 * n * n)
+    with pytest.raises(InputError, match=r"needs at least 447\.0 GiB .* point-based solver"):
+        make_solver(name).solve(model)

@@ -14,6 +14,7 @@ from twolayer.pomdp.solvers.kernels import (
     dominated,
     dominated_reference,
     lark_filter,
+    lark_filter_reference,
     max_min_distance,
     projection,
     projection_operators,
@@ -149,3 +150,21 @@ def test_max_min_distance_bounds_the_difference_of_two_value_functions() -> None
     gap = np.abs(_upper(a, beliefs) - _upper(b, beliefs))
     assert gap.max() <= bound + 1e-12
     assert max_min_distance(a, a) == 0.0
+
+
+def test_lark_filter_equals_its_highs_reference_with_probes_ties_and_epsilon() -> None:
+    rng = np.random.default_rng(21)
+    for trial in range(40):
+        n_s = int(rng.integers(2, 6))
+        v = rng.normal(size=(int(rng.integers(2, 60)), n_s))
+        if trial % 3 == 0:
+            v = np.vstack([v, v[:5], np.round(v[5:10])])  # duplicates and flat ties
+        points = rng.dirichlet(np.ones(n_s), size=int(rng.integers(0, 20)))
+        eps = 0.0 if trial % 2 else 0.05
+        fast = lark_filter(v, RegionLP(n_s), epsilon=eps, points=points)
+        ref = lark_filter_reference(v, RegionLP(n_s), epsilon=eps, points=points)
+        np.testing.assert_array_equal(fast.kept, ref.kept)
+        # Each kept vector is best (within the tolerance) at the belief reported for it.
+        values = fast.beliefs @ v.T
+        best = values.max(axis=1)
+        np.testing.assert_array_less(best - values[np.arange(fast.kept.size), fast.kept], 1e-9)

@@ -39,6 +39,8 @@ are ``stats.extra["previous_successors"]``.
 
 from __future__ import annotations
 
+import enum
+import os
 import time
 import warnings
 from collections import deque
@@ -202,7 +204,9 @@ class Context:
             total = raw.sum(axis=3)
             ok = total > 0
             raw[ok] /= total[ok][:, None]
-            self._preimages = [[raw[i, j][ok[i, j]] for j in range(ok.shape[1])] for i in range(ok.shape[0])]
+            self._preimages = [
+                [raw[i, j][ok[i, j]] for j in range(ok.shape[1])] for i in range(ok.shape[0])
+            ]
         return self._preimages[a][o]
 
     def project(self, previous: np.ndarray) -> np.ndarray:
@@ -219,6 +223,7 @@ class Context:
         """The parsimonious subset (Lark's filter with :meth:`probes` as probe beliefs; give
         ``projection = (a, o)`` when pruning that projection set); its LP witness beliefs
         join the pool."""
+        self.tick()
         pruned = lark_filter(
             vectors,
             self.lp,
@@ -236,6 +241,15 @@ class Backup(Protocol):
     """One exact DP backup: ``previous`` (K, S) -> the new set with provenance."""
 
     def __call__(self, ctx: Context, previous: np.ndarray, epsilon: float) -> VectorSet: ...
+
+
+class Initial(enum.StrEnum):
+    """The value function an infinite-horizon exact solve starts from (:attr:`Options.initial`)."""
+
+    ZERO = "zero"
+    """``V_0 = {0}``."""
+    BLIND = "blind"
+    """The blind policies' values: a lower bound on ``V*`` (needs a discount below 1)."""
 
 
 @dataclass(frozen=True)
@@ -266,8 +280,20 @@ class Options:
     stop_delta: float = 1e-9
     max_iterations: int | None = 10_000
     evaluate: bool = True
-    initial: str = "zero"
+    initial: Initial = Initial.ZERO
     monotone: bool = False
+
+    def __post_init__(self) -> None:
+        # The CLI and make_solver pass plain strings: store the member, or refuse the value.
+        if not isinstance(self.initial, Initial):
+            try:
+                object.__setattr__(self, "initial", Initial(self.initial))
+            except ValueError:
+                names = ", ".join(m.value for m in Initial)
+                solver = getattr(self, "name", type(self).__name__)
+                raise InputError(
+                    f"{solver}: initial must be one of {names}, not {self.initial!r}"
+                ) from None
 
 
 def check_options(opts: Options, name: str) -> None:
@@ -282,23 +308,15 @@ def check_options(opts: Options, name: str) -> None:
         raise InputError(f"{name}: stop_delta must be positive, not {opts.stop_delta}")
     if opts.max_iterations is not None and opts.max_iterations < 1:
         raise InputError(f"{name}: max_iterations must be at least 1")
-    if opts.initial not in INITIAL_VALUES:
-        raise InputError(
-            f"{name}: initial must be one of {', '.join(INITIAL_VALUES)}, not {opts.initial!r}"
-        )
-    if opts.initial != "zero" and opts.horizon is not None:
-        raise InputError(f"{name}: initial={opts.initial!r} needs an infinite horizon")
+    if opts.initial is not Initial.ZERO and opts.horizon is not None:
+        raise InputError(f"{name}: initial='{opts.initial}' needs an infinite horizon")
     if not isinstance(opts.monotone, bool):
         raise InputError(f"{name}: monotone must be true or false, not {opts.monotone!r}")
-    if opts.monotone and opts.initial != "blind":
+    if opts.monotone and opts.initial is not Initial.BLIND:
         raise InputError(
             f"{name}: monotone=True needs initial='blind' (a lower bound to start from); "
             "from V_0 = 0 the kept inputs need not be achievable values"
         )
-
-
-INITIAL_VALUES = ("zero", "blind")
-"""The accepted values of :attr:`Options.initial`."""
 
 
 def _residual(ctx: Context, new: np.ndarray, old: np.ndarray, delta: float) -> float:
@@ -402,6 +420,35 @@ def _nearest(targets: np.ndarray, queries: np.ndarray) -> np.ndarray:
     return out
 
 
+def dense_bytes(model: POMDP) -> int:
+    """Bytes of the dense arrays an exact solve builds before its first epoch: ``T``
+    (A, S, S), ``O`` (A, S, Z), the projection operators and their pseudo-inverses
+    (A, Z, S, S) each, float64."""
+    a, s, z = model.n_actions, model.n_states, model.n_observations
+    return 8 * (a * s * s + a * s * z + 2 * a * z * s * s)
+
+
+def physical_memory() -> int | None:
+    """This machine's physical memory in bytes, where the system reports it."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, OSError, ValueError):
+        return None
+
+
+def check_memory(model: POMDP, name: str) -> None:
+    """Refuse, with the estimate, a model whose dense arrays exceed the physical memory."""
+    need = dense_bytes(model)
+    have = physical_memory()
+    if have is not None and need > have:
+        raise InputError(
+            f"{name}: an exact solve of this model ({model.n_states} states, "
+            f"{model.n_actions} actions, {model.n_observations} observations) needs at least "
+            f"{need / 2**30:.1f} GiB for its dense arrays, more than this machine's "
+            f"{have / 2**30:.1f} GiB; use a point-based solver (sarsop, perseus or pbvi)"
+        )
+
+
 def solve_exact(model: POMDP, opts: Options, backup: Backup, *, stages: int, name: str) -> Solution:
     """Run exact value iteration with ``backup`` and package the result.
 
@@ -409,6 +456,7 @@ def solve_exact(model: POMDP, opts: Options, backup: Backup, *, stages: int, nam
     Sparse models are converted to dense arrays: exact methods only finish on small models.
     """
     check_options(opts, name)
+    check_memory(model, name)
     start_time = time.perf_counter()
     deadline = None if opts.time_limit is None else start_time + opts.time_limit
     dense = model.to_dense()
@@ -425,7 +473,7 @@ def solve_exact(model: POMDP, opts: Options, backup: Backup, *, stages: int, nam
         deadline=deadline,
     )
     impossible = O.max(axis=1) <= 0.0  # (A, Z): observation o never follows action a
-    if opts.initial == "blind":
+    if opts.initial is Initial.BLIND:
         if gamma >= 1.0:
             raise InputError(f"{name}: initial='blind' needs a discount below 1")
         start_set = blind_lower_bound(prepare(dense), tol=1e-12)

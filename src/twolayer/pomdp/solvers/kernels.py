@@ -47,15 +47,15 @@ __all__ = [
     "DEFAULT_TOL",
     "Pruned",
     "accepted",
-    "certify",
-    "game_simplex",
-    "game_simplex_reference",
     "best_at",
     "best_at_reference",
+    "certify",
     "cross_sum",
     "cross_sum_reference",
     "dominated",
     "dominated_reference",
+    "game_simplex",
+    "game_simplex_reference",
     "lark_filter",
     "lark_filter_reference",
     "max_min_distance",
@@ -514,12 +514,9 @@ def game_simplex_reference(
             if y.sum() <= 0.0 or u.sum() <= 0.0:
                 return BREAKDOWN, np.empty(n_s), np.empty(n)
             return OK, u / u.sum(), y / y.sum()
-        if bland:
-            q = int(entering[0])
-        else:
-            # Dantzig's rule; the kernel scans structurals then slacks and keeps the first
-            # strict maximum, which is argmax's first index.
-            q = int(np.argmax(reduced))
+        # Bland's rule, or Dantzig's: the kernel scans structurals then slacks and keeps the
+        # first strict maximum, which is argmax's first index.
+        q = int(entering[0]) if bland else int(np.argmax(reduced))
         col = binv @ a[:, q]
         rows = np.flatnonzero(col > _PIVOT_TOL)
         if rows.size == 0:
@@ -706,8 +703,19 @@ def _lark_loop(
         if not accepted(lower, upper, threshold):
             return _FALLBACK, i, n_rows, n_found, lps
         n_rows, n_found = _decide(
-            sub, kept, open_, rows, n_rows, witness, found, n_found, i, lower, belief,
-            threshold, tol,
+            sub,
+            kept,
+            open_,
+            rows,
+            n_rows,
+            witness,
+            found,
+            n_found,
+            i,
+            lower,
+            belief,
+            threshold,
+            tol,
         )
 
 
@@ -857,8 +865,19 @@ def lark_filter(
     index = 0
     while True:
         why, index, n_rows, n_found, lps = _lark_loop(
-            sub, kept, open_, rows, n_rows, witness, found, n_found, threshold, tol, index,
-            _LP_BATCH, lp.max_iter,
+            sub,
+            kept,
+            open_,
+            rows,
+            n_rows,
+            witness,
+            found,
+            n_found,
+            threshold,
+            tol,
+            index,
+            _LP_BATCH,
+            lp.max_iter,
         )
         lp.solves += lps
         if why == _FALLBACK:
@@ -868,8 +887,19 @@ def lark_filter(
             gain, belief = lp.highs_advantage(sub[index])
             lp.solves += 1
             n_rows, n_found = _decide(
-                sub, kept, open_, rows, n_rows, witness, found, n_found, index, gain,
-                belief, threshold, tol,
+                sub,
+                kept,
+                open_,
+                rows,
+                n_rows,
+                witness,
+                found,
+                n_found,
+                index,
+                gain,
+                belief,
+                threshold,
+                tol,
             )
         if why == _DONE:
             break
