@@ -113,3 +113,14 @@ def test_bounds_that_straddle_the_threshold_are_not_accepted() -> None:
     assert accepted(-1.0, 1e-9, 1e-9)  # cannot win by more than the threshold
     assert accepted(0.5, 0.5 + 1e-12, np.inf)  # tight enough to be the value itself
     assert not accepted(0.0, 2e-9, 1e-9)
+
+
+def test_an_advantage_asked_without_a_threshold_is_exact() -> None:
+    rng = np.random.default_rng(13)
+    for _ in range(50):
+        w, c = _random_region_lp(rng)
+        lp = RegionLP(c.size)
+        lp.add_rows(w)
+        gain, _ = lp.advantage(c)
+        exact, _ = lp.highs_advantage(c)
+        assert gain == pytest.approx(exact, abs=1e-8 * (1.0 + np.abs(w).max()))

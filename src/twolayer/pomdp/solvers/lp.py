@@ -43,7 +43,14 @@ from typing import Any
 import highspy
 import numpy as np
 
-from twolayer.pomdp.solvers.kernels import OK, _certify, _game_simplex, accepted, iteration_cap
+from twolayer.pomdp.solvers.kernels import (
+    CERTIFY_GAP,
+    OK,
+    _certify,
+    _game_simplex,
+    accepted,
+    iteration_cap,
+)
 
 __all__ = ["LPError", "RegionLP"]
 
@@ -143,7 +150,7 @@ class RegionLP:
         self._n += k
 
     def advantage(
-        self, candidate: np.ndarray, threshold: float = np.inf
+        self, candidate: np.ndarray, threshold: float | None = None
     ) -> tuple[float, np.ndarray]:
         """``(max_b c.b - max_w w.b, b*)`` for ``c = candidate`` (S,); needs ``W`` non-empty.
 
@@ -161,7 +168,12 @@ class RegionLP:
         status = _game_simplex(self._w, self._n, c, belief, mix, self.max_iter)
         if status == OK:
             lower, upper = _certify(self._w, self._n, c, belief, mix)
-            if accepted(lower, upper, threshold):
+            settled = (
+                upper - lower <= CERTIFY_GAP
+                if threshold is None
+                else accepted(lower, upper, float(threshold))
+            )
+            if settled:
                 return float(lower), belief.copy()
         return self.highs_advantage(c)
 

@@ -77,7 +77,7 @@ def _q_set(ctx: Context, sets: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray
             agenda.pop()
             continue
         ctx.tick()
-        gain, belief = lp.advantage(nu)
+        gain, belief = lp.advantage(nu, ctx.tol)
         if gain <= ctx.tol:
             agenda.pop()
             continue
