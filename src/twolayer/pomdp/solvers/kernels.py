@@ -728,10 +728,10 @@ def _probe_winners(
     tol: float,
     won: np.ndarray,
     belief: np.ndarray,
-) -> int:
+) -> None:
     """Mark in ``won`` (and note the first such probe in ``belief``) each vector of
     ``v[index]`` that wins a probe belief by more than ``threshold`` over the others of
-    ``v[index]``; returns the first probe's winner (an index into ``v``, by :func:`best_at`).
+    ``v[index]``.
 
     A clear winner is unique, so no tie-break is needed: one streaming pass per probe keeps
     the best and second-best values.
@@ -756,7 +756,6 @@ def _probe_winners(
         if top - second > threshold and not won[w]:
             won[w] = True
             belief[w] = probe[p]
-    return index[_best_at(v[index], probe[:1], tol)[0]]
 
 
 @njit(cache=True)
@@ -796,8 +795,10 @@ def _prune_setup(
     alive = np.flatnonzero(won | rest)
     if alive.size == 0:
         return alive, np.zeros(0, dtype=np.bool_), np.empty((0, n_s))
-    top = _probe_winners(v, alive, probe, threshold, tol, won, first_belief)
+    if alive.size < n:  # the second pass can only find more when vectors went
+        _probe_winners(v, alive, probe, threshold, tol, won, first_belief)
     if not np.any(won):
+        top = alive[_best_at(v[alive], probe[:1], tol)[0]]
         won[top] = True
         first_belief[top] = probe[0]
     kept = won[alive]
@@ -916,7 +917,7 @@ def _probe_winners_reference(
     tol: float,
     won: np.ndarray,
     belief: np.ndarray,
-) -> int:
+) -> None:
     """NumPy reference for :func:`_probe_winners`."""
     sub = v[index]
     winners = best_at_reference(sub, probe, tol)
@@ -930,7 +931,6 @@ def _probe_winners_reference(
         if not won[k]:
             won[k] = True
             belief[k] = probe[p]
-    return int(index[winners[0]])
 
 
 def lark_filter_reference(
@@ -957,8 +957,10 @@ def lark_filter_reference(
     alive = np.flatnonzero(won | survivors)
     if alive.size == 0:
         return Pruned(alive, np.empty((0, n_s)), np.empty((0, n_s)))
-    top = _probe_winners_reference(v, alive, probe, threshold, tol, won, first_belief)
+    if alive.size < n:
+        _probe_winners_reference(v, alive, probe, threshold, tol, won, first_belief)
     if not won.any():
+        top = alive[best_at_reference(v[alive], probe[:1], tol)[0]]
         won[top] = True
         first_belief[top] = probe[0]
     if alive.size <= 1:
