@@ -9,17 +9,18 @@ Cassandra, Littman & Zhang 1997, "Incremental pruning")::
     V'           = prune( U_a Gamma^a )
 
 ``prune`` keeps the *parsimonious* subset: the vectors that are strictly best somewhere on the
-belief simplex. It runs in three passes, cheapest first:
+belief simplex (:func:`lark_filter`). It runs in three passes, cheapest first:
 
-1. :func:`dominated` — pointwise dominance (a vector no better than another anywhere);
-2. :func:`best_at` — the best vector at each corner of the simplex (pure beliefs) and at each
-   probe belief given by the caller (earlier witness points) is kept without an LP, when it
-   wins there by more than ``max(epsilon, tol)`` (near-ties are left to the LP);
-3. :func:`lark_filter` — Lark's filter (White 1991): for each remaining candidate one LP
-   (:class:`~twolayer.pomdp.solvers.lp.RegionLP`) finds the belief where it beats the kept set
-   by the most; if that advantage exceeds ``max(epsilon, tol)``, the vector that is best
-   there among the candidates (lexicographic tie-break, so that it is a true member of the
-   parsimonious set) joins the kept set, otherwise the candidate is dropped.
+1. probe pass — the best vector at each corner of the simplex and at each probe belief given
+   by the caller (earlier witness points) is kept without an LP when it wins there by more
+   than ``max(epsilon, tol)`` (near-ties are left to the LP);
+2. :func:`dominated` — pointwise dominance (a vector no better than another anywhere), on
+   the vectors that no probe winner already covers;
+3. Lark's filter (White 1991): for each remaining candidate one LP
+   (:func:`game_simplex`, certified, HiGHS behind it) finds the belief where it beats the
+   kept set by the most; if that advantage exceeds ``max(epsilon, tol)``, the vector that is
+   best there among the candidates (lexicographic tie-break, so that it is a true member of
+   the parsimonious set) joins the kept set, otherwise the candidate is dropped.
 
 With ``epsilon > 0`` (epsilon-pruning) every dropped vector ``x`` satisfies
 ``max_b x.b - K(b) <= epsilon`` for the kept set ``K``, so ``0 <= F(b) - K(b) <= epsilon``

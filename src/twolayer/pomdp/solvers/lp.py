@@ -13,7 +13,9 @@ witness belief. Lark's filter (White 1991), the witness algorithm's neighbour te
 Littman & Cassandra 1998) and the exact Bellman residual all reduce to this LP with different
 ``c`` and ``W``.
 
-**The fast path** (:func:`game_simplex`, numba). The advantage is the value of the matrix
+**The fast path** (:func:`~twolayer.pomdp.solvers.kernels.game_simplex`, numba; it lives
+with the pruning kernels, which inline it, so that numba's per-file cache never pairs a new
+filter with an old simplex). The advantage is the value of the matrix
 game with payoff ``G[w, s] = c(s) - w(s)`` in which the belief player mixes over states and
 the other over vectors: ``max_b min_w G b = min_lambda max_s (lambda G)_s`` (von Neumann).
 Shifted by ``k = 1 + max(w(s) - c(s), 0)`` so that every entry is at least 1, the game's
@@ -25,15 +27,17 @@ no phase one and no set-up, in ``O(|W| S)`` per pivot. Its duals are ``b / (v + 
 **The certificate.** Each fast solve is checked in plain arithmetic: the belief ``b`` gives
 ``lower = c.b - max_w w.b`` and the mixture ``lambda = y / sum y`` gives
 ``upper = max_s (c - lambda W)_s``; weak duality puts the true advantage between them. The
-answer stands when ``upper - lower <= CERTIFY_GAP``, or when ``lower`` already exceeds the
-caller's threshold (``c`` beats ``W`` at ``b`` by that much, whatever the optimum is).
-Otherwise the LP is solved again by HiGHS.
+answer stands when ``upper - lower <= CERTIFY_GAP``, or, for a caller that gives a
+threshold, when ``lower`` already exceeds it (``c`` beats ``W`` at ``b`` by that much,
+whatever the optimum is) or ``upper`` does not reach it. Otherwise, and when the simplex
+reaches its pivot cap, the LP is solved again by HiGHS.
 
 **HiGHS** (``highspy``) solves the same LP in its dual form, ``S + 1`` rows and one column per
-vector, with one model per ``W`` grown column by column: no presolve, no scaling, one thread,
-the dual simplex, feasibility tolerances 1e-10; the callback-free core class
-``highspy._core._Highs`` when present. Every status is checked; a non-optimal solve is retried
-once with presolve, scaling and the primal simplex, then :class:`LPError` is raised.
+vector, the model built at the first fallback and refilled from ``W`` at each later one: no
+presolve, no scaling, one thread, the dual simplex, feasibility tolerances 1e-10; the
+callback-free core class ``highspy._core._Highs`` when present. Every status is checked; a
+non-optimal solve is retried once with presolve, scaling and the primal simplex, then
+:class:`LPError` is raised.
 """
 
 from __future__ import annotations
