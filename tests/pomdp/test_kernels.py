@@ -14,6 +14,7 @@ from twolayer.pomdp.solvers.kernels import (
     dominated,
     dominated_reference,
     lark_filter,
+    lark_filter_reference,
     max_min_distance,
     projection,
     projection_operators,
@@ -96,8 +97,8 @@ def test_lark_filter_drops_a_vector_dominated_only_by_a_convex_combination() -> 
     low = np.vstack([corners, [0.3, 0.3, 0.3]])  # below the surface (1/3 at the centre)
     high = np.vstack([corners, [0.4, 0.4, 0.4]])  # above it near the centre
     assert dominated(low).sum() == 0  # not pointwise dominated by any single corner
-    np.testing.assert_array_equal(lark_filter(low, RegionLP(3)), [0, 1, 2])
-    np.testing.assert_array_equal(lark_filter(high, RegionLP(3)), [0, 1, 2, 3])
+    np.testing.assert_array_equal(lark_filter(low, RegionLP(3)).kept, [0, 1, 2])
+    np.testing.assert_array_equal(lark_filter(high, RegionLP(3)).kept, [0, 1, 2, 3])
 
 
 def test_lark_filter_keeps_exactly_the_vectors_with_a_positive_advantage() -> None:
@@ -105,7 +106,7 @@ def test_lark_filter_keeps_exactly_the_vectors_with_a_positive_advantage() -> No
     lp = RegionLP(4)
     for _ in range(3):
         v = rng.normal(size=(40, 4))
-        kept = set(lark_filter(v, lp).tolist())
+        kept = set(lark_filter(v, lp).kept.tolist())
         for i in range(v.shape[0]):
             others = np.delete(v, i, axis=0)
             useful = _scipy_advantage(v[i], others) > 1e-7
@@ -115,7 +116,7 @@ def test_lark_filter_keeps_exactly_the_vectors_with_a_positive_advantage() -> No
 def test_lark_filter_preserves_the_value_function() -> None:
     rng = np.random.default_rng(6)
     v = rng.normal(size=(60, 3))
-    kept = lark_filter(v, RegionLP(3))
+    kept = lark_filter(v, RegionLP(3)).kept
     beliefs = rng.dirichlet(np.ones(3), size=2000)
     np.testing.assert_allclose(_upper(v[kept], beliefs), _upper(v, beliefs), atol=1e-12)
 
@@ -127,8 +128,8 @@ def test_epsilon_pruning_loses_at_most_epsilon_anywhere() -> None:
     u = np.abs(rng.normal(size=(80, 3)))
     v = u / np.linalg.norm(u, axis=1, keepdims=True)
     eps = 0.01
-    kept = lark_filter(v, RegionLP(3), epsilon=eps)
-    exact = lark_filter(v, RegionLP(3))
+    kept = lark_filter(v, RegionLP(3), epsilon=eps).kept
+    exact = lark_filter(v, RegionLP(3)).kept
     assert len(kept) < len(exact)
     # The worst loss is attained at a vertex of the kept surface; check every dropped vector
     # by LP as well as on random beliefs.
@@ -149,3 +150,21 @@ def test_max_min_distance_bounds_the_difference_of_two_value_functions() -> None
     gap = np.abs(_upper(a, beliefs) - _upper(b, beliefs))
     assert gap.max() <= bound + 1e-12
     assert max_min_distance(a, a) == 0.0
+
+
+def test_lark_filter_equals_its_highs_reference_with_probes_ties_and_epsilon() -> None:
+    rng = np.random.default_rng(21)
+    for trial in range(40):
+        n_s = int(rng.integers(2, 6))
+        v = rng.normal(size=(int(rng.integers(2, 60)), n_s))
+        if trial % 3 == 0:
+            v = np.vstack([v, v[:5], np.round(v[5:10])])  # duplicates and flat ties
+        points = rng.dirichlet(np.ones(n_s), size=int(rng.integers(0, 20)))
+        eps = 0.0 if trial % 2 else 0.05
+        fast = lark_filter(v, RegionLP(n_s), epsilon=eps, points=points)
+        ref = lark_filter_reference(v, RegionLP(n_s), epsilon=eps, points=points)
+        np.testing.assert_array_equal(fast.kept, ref.kept)
+        # Each kept vector is best (within the tolerance) at the belief reported for it.
+        values = fast.beliefs @ v.T
+        best = values.max(axis=1)
+        np.testing.assert_array_less(best - values[np.arange(fast.kept.size), fast.kept], 1e-9)

@@ -39,6 +39,8 @@ are ``stats.extra["previous_successors"]``.
 
 from __future__ import annotations
 
+import enum
+import os
 import time
 import warnings
 from collections import deque
@@ -57,6 +59,7 @@ from twolayer.pomdp.solvers._pointbased import blind_lower_bound, prepare
 from twolayer.pomdp.solvers.base import Solution, SolveStats
 from twolayer.pomdp.solvers.kernels import (
     DEFAULT_TOL,
+    Pruned,
     lark_filter,
     max_min_distance,
     projection,
@@ -117,8 +120,17 @@ class Context:
     deadline: float | None
     tol: float = DEFAULT_TOL
     pool: deque[np.ndarray] = field(default_factory=lambda: deque(maxlen=_POOL_SIZE))
+    """The last :data:`_POOL_SIZE` LP witness beliefs, oldest first (add with :meth:`remember`)."""
     anchors: np.ndarray | None = None
     """(K, S): a belief where each vector of the last epoch's set is best."""
+    _inverses: np.ndarray | None = None
+    """(A, Z, S, S): the pseudo-inverses of ``M[a, o]^T`` (built on first use)."""
+    _points: np.ndarray | None = None
+    """:meth:`points` until the pool or the anchors change."""
+    _preimages: list[list[np.ndarray]] | None = None
+    """:meth:`preimages` of every ``(a, o)`` until the anchors change."""
+    _probes: dict[tuple[int, int] | None, np.ndarray] = field(default_factory=dict)
+    """:meth:`probes` until the pool or the anchors change."""
 
     @property
     def n_states(self) -> int:
@@ -138,10 +150,39 @@ class Context:
 
     def points(self) -> np.ndarray:
         """The pooled witness beliefs and the anchors, (M, S) (M may be 0)."""
-        parts = [np.array(self.pool)] if self.pool else []
-        if self.anchors is not None:
-            parts.append(self.anchors)
-        return np.vstack(parts) if parts else np.empty((0, self.n_states))
+        if self._points is None:
+            parts = [np.array(self.pool)] if self.pool else []
+            if self.anchors is not None:
+                parts.append(self.anchors)
+            self._points = np.vstack(parts) if parts else np.empty((0, self.n_states))
+            self._probes.clear()
+        return self._points
+
+    def probes(self, key: tuple[int, int] | None = None) -> np.ndarray:
+        """The probe beliefs of a prune, (M, S): the simplex corners, :meth:`points` and, for
+        the projection set ``key = (a, o)``, its :meth:`preimages`."""
+        points = self.points()
+        found = self._probes.get(key)
+        if found is None:
+            parts = [np.eye(self.n_states), points]
+            if key is not None:
+                parts.append(self.preimages(*key))
+            found = self._probes[key] = np.vstack(parts)
+        return found
+
+    def remember(self, beliefs: np.ndarray | list[np.ndarray]) -> None:
+        """Add LP witness beliefs (L, S) to the pool."""
+        if len(beliefs):
+            self.pool.extend(beliefs)
+            self._points = None
+            self._probes.clear()
+
+    def set_anchors(self, anchors: np.ndarray) -> None:
+        """Replace the anchors (one belief per vector of the new epoch's set)."""
+        self.anchors = anchors
+        self._points = None
+        self._preimages = None
+        self._probes.clear()
 
     def preimages(self, a: int, o: int) -> np.ndarray:
         """Beliefs ``b`` with ``M[a, o]^T b`` proportional to an anchor, (M, S), clipped to
@@ -154,11 +195,19 @@ class Context:
         """
         if self.anchors is None:
             return np.empty((0, self.n_states))
-        raw = np.linalg.lstsq(self.operators[a, o].T, self.anchors.T, rcond=None)[0].T
-        np.clip(raw, 0.0, None, out=raw)
-        total = raw.sum(axis=1)
-        ok = total > 0
-        return raw[ok] / total[ok, None]
+        if self._preimages is None:
+            if self._inverses is None:
+                self._inverses = np.linalg.pinv(np.swapaxes(self.operators, 2, 3))
+            # The least-squares (min-norm) inverse, for every (a, o) at once: (A, Z, K, S).
+            raw = np.einsum("azst,kt->azks", self._inverses, self.anchors)
+            np.clip(raw, 0.0, None, out=raw)
+            total = raw.sum(axis=3)
+            ok = total > 0
+            raw[ok] /= total[ok][:, None]
+            self._preimages = [
+                [raw[i, j][ok[i, j]] for j in range(ok.shape[1])] for i in range(ok.shape[0])
+            ]
+        return self._preimages[a][o]
 
     def project(self, previous: np.ndarray) -> np.ndarray:
         """Projection sets of the previous vectors, (A, Z, K, S)."""
@@ -169,33 +218,38 @@ class Context:
         vectors: np.ndarray,
         epsilon: float = 0.0,
         *,
-        points: np.ndarray | None = None,
-        witness_of: dict[int, np.ndarray] | None = None,
-    ) -> np.ndarray:
-        """Indices of the parsimonious subset (Lark's filter with the pooled beliefs, the
-        anchors and ``points``)."""
-        found: list[np.ndarray] = []
-        probe = self.points()
-        if points is not None and len(points):
-            probe = np.vstack([probe, points])
-        kept = lark_filter(
+        projection: tuple[int, int] | None = None,
+    ) -> Pruned:
+        """The parsimonious subset (Lark's filter with :meth:`probes` as probe beliefs; give
+        ``projection = (a, o)`` when pruning that projection set); its LP witness beliefs
+        join the pool."""
+        self.tick()
+        pruned = lark_filter(
             vectors,
             self.lp,
             epsilon=epsilon,
             tol=self.tol,
-            points=probe,
-            witnesses=found,
+            points=self.probes(projection),
             tick=self.tick,
-            witness_of=witness_of,
+            corners=False,
         )
-        self.pool.extend(found)
-        return kept
+        self.remember(pruned.found)
+        return pruned
 
 
 class Backup(Protocol):
     """One exact DP backup: ``previous`` (K, S) -> the new set with provenance."""
 
     def __call__(self, ctx: Context, previous: np.ndarray, epsilon: float) -> VectorSet: ...
+
+
+class Initial(enum.StrEnum):
+    """The value function an infinite-horizon exact solve starts from (:attr:`Options.initial`)."""
+
+    ZERO = "zero"
+    """``V_0 = {0}``."""
+    BLIND = "blind"
+    """The blind policies' values: a lower bound on ``V*`` (needs a discount below 1)."""
 
 
 @dataclass(frozen=True)
@@ -226,8 +280,20 @@ class Options:
     stop_delta: float = 1e-9
     max_iterations: int | None = 10_000
     evaluate: bool = True
-    initial: str = "zero"
+    initial: Initial = Initial.ZERO
     monotone: bool = False
+
+    def __post_init__(self) -> None:
+        # The CLI and make_solver pass plain strings: store the member, or refuse the value.
+        if not isinstance(self.initial, Initial):
+            try:
+                object.__setattr__(self, "initial", Initial(self.initial))
+            except ValueError:
+                names = ", ".join(m.value for m in Initial)
+                solver = getattr(self, "name", type(self).__name__)
+                raise InputError(
+                    f"{solver}: initial must be one of {names}, not {self.initial!r}"
+                ) from None
 
 
 def check_options(opts: Options, name: str) -> None:
@@ -242,23 +308,15 @@ def check_options(opts: Options, name: str) -> None:
         raise InputError(f"{name}: stop_delta must be positive, not {opts.stop_delta}")
     if opts.max_iterations is not None and opts.max_iterations < 1:
         raise InputError(f"{name}: max_iterations must be at least 1")
-    if opts.initial not in INITIAL_VALUES:
-        raise InputError(
-            f"{name}: initial must be one of {', '.join(INITIAL_VALUES)}, not {opts.initial!r}"
-        )
-    if opts.initial != "zero" and opts.horizon is not None:
-        raise InputError(f"{name}: initial={opts.initial!r} needs an infinite horizon")
+    if opts.initial is not Initial.ZERO and opts.horizon is not None:
+        raise InputError(f"{name}: initial='{opts.initial}' needs an infinite horizon")
     if not isinstance(opts.monotone, bool):
         raise InputError(f"{name}: monotone must be true or false, not {opts.monotone!r}")
-    if opts.monotone and opts.initial != "blind":
+    if opts.monotone and opts.initial is not Initial.BLIND:
         raise InputError(
             f"{name}: monotone=True needs initial='blind' (a lower bound to start from); "
             "from V_0 = 0 the kept inputs need not be achievable values"
         )
-
-
-INITIAL_VALUES = ("zero", "blind")
-"""The accepted values of :attr:`Options.initial`."""
 
 
 def _residual(ctx: Context, new: np.ndarray, old: np.ndarray, delta: float) -> float:
@@ -346,10 +404,9 @@ def _accelerate(
     if len(parts) == 1:
         return current.vectors
     both = np.vstack(parts)
-    beliefs: dict[int, np.ndarray] = {}
-    kept = ctx.prune(both, witness_of=beliefs)
-    ctx.anchors = np.array([beliefs[int(k)] for k in kept])
-    return both[kept]
+    pruned = ctx.prune(both)
+    ctx.set_anchors(pruned.beliefs)
+    return both[pruned.kept]
 
 
 def _nearest(targets: np.ndarray, queries: np.ndarray) -> np.ndarray:
@@ -363,6 +420,35 @@ def _nearest(targets: np.ndarray, queries: np.ndarray) -> np.ndarray:
     return out
 
 
+def dense_bytes(model: POMDP) -> int:
+    """Bytes of the dense arrays an exact solve builds before its first epoch: ``T``
+    (A, S, S), ``O`` (A, S, Z), the projection operators and their pseudo-inverses
+    (A, Z, S, S) each, float64."""
+    a, s, z = model.n_actions, model.n_states, model.n_observations
+    return 8 * (a * s * s + a * s * z + 2 * a * z * s * s)
+
+
+def physical_memory() -> int | None:
+    """This machine's physical memory in bytes, where the system reports it."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, OSError, ValueError):
+        return None
+
+
+def check_memory(model: POMDP, name: str) -> None:
+    """Refuse, with the estimate, a model whose dense arrays exceed the physical memory."""
+    need = dense_bytes(model)
+    have = physical_memory()
+    if have is not None and need > have:
+        raise InputError(
+            f"{name}: an exact solve of this model ({model.n_states} states, "
+            f"{model.n_actions} actions, {model.n_observations} observations) needs at least "
+            f"{need / 2**30:.1f} GiB for its dense arrays, more than this machine's "
+            f"{have / 2**30:.1f} GiB; use a point-based solver (sarsop, perseus or pbvi)"
+        )
+
+
 def solve_exact(model: POMDP, opts: Options, backup: Backup, *, stages: int, name: str) -> Solution:
     """Run exact value iteration with ``backup`` and package the result.
 
@@ -370,6 +456,7 @@ def solve_exact(model: POMDP, opts: Options, backup: Backup, *, stages: int, nam
     Sparse models are converted to dense arrays: exact methods only finish on small models.
     """
     check_options(opts, name)
+    check_memory(model, name)
     start_time = time.perf_counter()
     deadline = None if opts.time_limit is None else start_time + opts.time_limit
     dense = model.to_dense()
@@ -386,11 +473,11 @@ def solve_exact(model: POMDP, opts: Options, backup: Backup, *, stages: int, nam
         deadline=deadline,
     )
     impossible = O.max(axis=1) <= 0.0  # (A, Z): observation o never follows action a
-    if opts.initial == "blind":
+    if opts.initial is Initial.BLIND:
         if gamma >= 1.0:
             raise InputError(f"{name}: initial='blind' needs a discount below 1")
         start_set = blind_lower_bound(prepare(dense), tol=1e-12)
-        previous = start_set[ctx.prune(start_set)]
+        previous = start_set[ctx.prune(start_set).kept]
     else:
         previous = np.zeros((1, dense.n_states))
     values_b0: list[float] = []
@@ -481,6 +568,7 @@ def solve_exact(model: POMDP, opts: Options, backup: Backup, *, stages: int, nam
             "stop_delta": opts.stop_delta,
             "epoch_values": tuple(values_b0),
             "epoch_seconds": tuple(epoch_seconds),
+            "lp_fallbacks": ctx.lp.fallbacks,
         },
     )
     return Solution(policy=policy, stats=stats, lower=lower, upper=upper, graph=graph)
@@ -492,7 +580,6 @@ def vectors_per_action(
     """``prune(U_a build(a))``: the last step that every exact backup shares."""
     parts = [build(a) for a in range(ctx.n_actions)]
     union = VectorSet.concat(parts)
-    beliefs: dict[int, np.ndarray] = {}
-    keep = ctx.prune(union.vectors, epsilon, witness_of=beliefs)
-    ctx.anchors = np.array([beliefs[int(k)] for k in keep])
-    return union.take(keep)
+    pruned = ctx.prune(union.vectors, epsilon)
+    ctx.set_anchors(pruned.beliefs)
+    return union.take(pruned.kept)

@@ -77,7 +77,7 @@ def _q_set(ctx: Context, sets: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray
             agenda.pop()
             continue
         ctx.tick()
-        gain, belief = lp.advantage(nu)
+        gain, belief = lp.advantage(nu, ctx.tol)
         if gain <= ctx.tol:
             agenda.pop()
             continue
@@ -89,7 +89,7 @@ def _q_set(ctx: Context, sets: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray
         members[best] = new
         stack = np.vstack([stack, new])
         lp.add_row(new)
-        ctx.pool.append(belief)
+        ctx.remember([belief])
         if best == nb:
             agenda.pop()
         seen.add(best)
@@ -103,7 +103,7 @@ def _backup(ctx: Context, previous: np.ndarray, epsilon: float) -> VectorSet:
     n_z = ctx.n_observations
 
     def build(a: int) -> VectorSet:
-        keeps = [ctx.prune(gamma[a, o], points=ctx.preimages(a, o)) for o in range(n_z)]
+        keeps = [ctx.prune(gamma[a, o], projection=(a, o)).kept for o in range(n_z)]
         vectors, local = _q_set(ctx, [gamma[a, o][k] for o, k in enumerate(keeps)])
         choices = np.stack([keeps[o][local[:, o]] for o in range(n_z)], axis=1)
         return VectorSet(vectors, np.full(len(vectors), a, dtype=np.int64), choices)
