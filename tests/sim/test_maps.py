@@ -25,6 +25,7 @@ from twolayer.sim.maps import (
     parse_map,
     rasterise,
     read_map,
+    world_bytes,
 )
 from twolayer.sim.world import World
 
@@ -540,3 +541,43 @@ def test_a_bad_value_on_any_line_of_a_shipped_map_is_reported_at_that_line(prese
             parse_map("\n".join(broken), source="m.toml")
         assert info.value.line == i + 1, (i, lines[i], str(info.value))
         assert "got a string" in info.value.message
+
+
+@pytest.mark.parametrize(("side_mm", "gib"), [("20000.0", "4.5"), ("1e9", "11,175,870,895.4")])
+def test_an_arena_too_large_to_rasterise_is_refused_with_its_memory_estimate_first(
+    tmp_path: Path, side_mm: str, gib: str
+) -> None:
+    import tracemalloc
+
+    text = ROOM.replace("width_mm = 252.0", f"width_mm = {side_mm}").replace(
+        "height_mm = 172.0", f"height_mm = {side_mm}  # <-"
+    )
+    path = tmp_path / "huge.toml"
+    path.write_text(text)
+    arena_line = _line_of(text, "[arena]")
+    tracemalloc.start()
+    try:
+        with pytest.raises(MapError) as info:
+            load_map(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    message = str(info.value)
+    assert message.startswith(f"{path}:{arena_line}:")
+    assert f"about {gib} GiB" in message
+    assert "limit is 2 GiB" in message
+    assert peak < 1 << 20  # refused before the grid is allocated
+
+
+def test_the_memory_estimate_covers_what_building_a_world_takes() -> None:
+    import tracemalloc
+
+    spec = read_map("large")
+    tracemalloc.start()
+    try:
+        build_world(spec, resolution_mm=1.0)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak <= world_bytes(spec, 1.0) <= 1.25 * peak
+    assert world_bytes(spec, 2.0) * 4 == pytest.approx(world_bytes(spec, 1.0), rel=0.01)

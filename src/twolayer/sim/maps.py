@@ -38,6 +38,7 @@ from twolayer.sim.states import N_HEADINGS, Heading
 from twolayer.sim.world import ROBOT_RADIUS_MM, World
 
 __all__ = [
+    "MAX_WORLD_BYTES",
     "PRESETS",
     "Circle",
     "MapError",
@@ -51,6 +52,7 @@ __all__ = [
     "parse_map",
     "rasterise",
     "read_map",
+    "world_bytes",
 ]
 
 FORMAT_VERSION = 1
@@ -583,18 +585,60 @@ def _check_circle(check: _Checker, path: KeyPath, value: object, w: float, h: fl
 # ---- rasterisation ------------------------------------------------------------------------
 
 
+BYTES_PER_CELL = 48
+"""Peak memory of building a world per grid cell [bytes]: the cell centres' coordinates,
+the occupancy and its temporaries, and the clearance transform (43 measured with tracemalloc
+on the shipped maps at 1 and 2 mm, rounded up)."""
+MAX_WORLD_BYTES = 2 << 30
+"""The largest estimated memory a world may take to build [bytes] (2 GiB: at the default
+2 mm resolution an arena of about 13 m × 13 m; the Khepera's is 1 m × 1 m)."""
+
+
+def grid_shape(spec: MapSpec, resolution_mm: float) -> tuple[int, int]:
+    """``(ny, nx)``: the occupancy grid's shape for ``resolution_mm`` [mm] cells."""
+    nx = math.ceil(spec.width_mm / resolution_mm - 1e-9)
+    ny = math.ceil(spec.height_mm / resolution_mm - 1e-9)
+    return ny, nx
+
+
+def world_bytes(spec: MapSpec, resolution_mm: float) -> int:
+    """Estimated peak memory of rasterising ``spec`` into a world [bytes]
+    (:data:`BYTES_PER_CELL` per grid cell)."""
+    ny, nx = grid_shape(spec, resolution_mm)
+    return BYTES_PER_CELL * ny * nx
+
+
+def _check_size(spec: MapSpec, resolution_mm: float) -> None:
+    """Refuses, before any allocation, a map whose world would need more than
+    :data:`MAX_WORLD_BYTES`."""
+    need = world_bytes(spec, resolution_mm)
+    if need > MAX_WORLD_BYTES:
+        ny, nx = grid_shape(spec, resolution_mm)
+        raise spec.error(
+            ("arena",),
+            f"arena: {spec.width_mm:g} × {spec.height_mm:g} mm at {resolution_mm:g} mm per "
+            f"grid cell is a {nx:,} × {ny:,} grid that would need about {need / 2**30:,.1f} GiB "
+            f"to build; the limit is {MAX_WORLD_BYTES / 2**30:g} GiB (a smaller arena or a "
+            "coarser resolution fits)",
+        )
+
+
 def rasterise(spec: MapSpec, resolution_mm: float = 2.0) -> NDArray[np.uint8]:
     """The occupancy grid of a map, ``uint8`` of shape ``(ny, nx)`` (1 = occupied).
 
     A grid cell is occupied when its centre lies in a shape (boundaries included) or outside
     the arena (``nx = ceil(width / r)`` may overshoot it). The border walls are the bands of
     ``border_mm`` along the four sides of the arena.
+
+    Raises:
+        MapError: the world would need more than :data:`MAX_WORLD_BYTES` (checked before
+            anything is allocated; the message gives the estimate).
     """
     if not resolution_mm > 0:
         raise ValueError(f"resolution_mm must be > 0, got {resolution_mm}")
+    _check_size(spec, resolution_mm)
     r = resolution_mm
-    nx = math.ceil(spec.width_mm / r - 1e-9)
-    ny = math.ceil(spec.height_mm / r - 1e-9)
+    ny, nx = grid_shape(spec, r)
     xc = (np.arange(nx) + 0.5) * r
     yc = (np.arange(ny) + 0.5) * r
     gx, gy = np.meshgrid(xc, yc)  # (ny, nx)
@@ -634,7 +678,8 @@ def build_world(spec: MapSpec, *, resolution_mm: float = 2.0) -> World:
 
     Raises:
         MapError: a position's cell has no collision-free point (a disc of the robot's
-            collision radius, 30 mm) at the ``[states]`` table's line.
+            collision radius, 30 mm) at the ``[states]`` table's line, or the world would
+            need too much memory (see `rasterise`).
     """
     g = spec.states
     world = World(
