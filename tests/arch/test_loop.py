@@ -10,9 +10,11 @@ from twolayer.arch.behaviours import Behaviour, hand_command
 from twolayer.arch.coder import encode
 from twolayer.arch.config import ControllerConfig, TrackerConfig
 from twolayer.arch.loop import controller_records, run_episode
-from twolayer.arch.particles import init_particles, pack_params, particle_map, pf_step_reference
+from twolayer.arch.observation_table import particle_map
+from twolayer.arch.particles import init_particles, pack_params
+from twolayer.arch.reference import pf_step_reference, tracker_step
 from twolayer.arch.streams import Streams, sim_inputs
-from twolayer.arch.tracker import TS_MOST_LIKELY, EventModel, reward_of, tracker_step
+from twolayer.arch.tracker import TS_MOST_LIKELY, EventModel, reward_of
 from twolayer.pomdp import POMDP
 from twolayer.pomdp.solvers import make_solver
 from twolayer.rl import QConfig, QTables, choose, discretise

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from twolayer.arch import counter_rng, observation_table, reference
 from twolayer.arch import particles as P
 from twolayer.arch.coder import bits, encode
 from twolayer.arch.config import CoderConfig, TrackerConfig
@@ -24,20 +25,20 @@ def world():
 
 
 @pytest.fixture(scope="module")
-def pm(world) -> P.ParticleMap:
-    return P.particle_map(world, CODER)
+def pm(world) -> observation_table.ParticleMap:
+    return observation_table.particle_map(world, CODER)
 
 
 def test_the_counter_based_draws_are_uniform_and_the_same_in_numpy_and_numba() -> None:
     seed = np.uint64(12345)
     idx = np.arange(4000)
-    ref = P._uniform_np(seed, 7, idx, 1)
-    got = np.array([P.uniform(seed, 7, int(i), 1) for i in idx[:200]])
+    ref = reference.uniform_np(seed, 7, idx, 1)
+    got = np.array([counter_rng.uniform(seed, 7, int(i), 1) for i in idx[:200]])
     assert np.array_equal(got, ref[:200])
     assert np.all((ref >= 0.0) & (ref < 1.0))
     # mean of 4000 U(0, 1) draws: std 0.0046, so 5 std is 0.023
     assert abs(ref.mean() - 0.5) < 0.023
-    other = P._uniform_np(seed, 8, idx, 1)
+    other = reference.uniform_np(seed, 8, idx, 1)
     assert not np.array_equal(ref, other)
 
 
@@ -61,7 +62,7 @@ def test_the_table_gives_the_bits_of_the_noise_free_readings_at_most_poses(world
 
 def test_the_table_sees_a_wall_ahead_and_nothing_in_the_open() -> None:
     empty = load_map("empty")
-    pm = P.particle_map(empty, CODER)
+    pm = observation_table.particle_map(empty, CODER)
     res = pm.resolution_mm
     h_east = P._heading_bin(0.0, pm.n_headings)
     centre = pm.table[h_east, int(500 / res), int(500 / res)]
@@ -74,13 +75,15 @@ def test_the_table_sees_a_wall_ahead_and_nothing_in_the_open() -> None:
 
 
 def test_noise_spreads_the_bit_probability_near_the_threshold(world) -> None:
-    a = P._p_at_least(240.0, 250.0, 0.9, 0.2, True)
+    a = observation_table._p_at_least(240.0, 250.0, 0.9, 0.2, True)
     assert 0.0 < a < 1.0
     assert a == pytest.approx((1.1 - 250.0 / 240.0) / 0.2)
-    assert P._p_at_least(240.0, 250.0, 0.9, 0.2, False) == 0.0
-    assert P._p_at_least(3.0, 250.0, 0.9, 0.2, True) == 0.0  # background noise is < 7
+    assert observation_table._p_at_least(240.0, 250.0, 0.9, 0.2, False) == 0.0
+    assert (
+        observation_table._p_at_least(3.0, 250.0, 0.9, 0.2, True) == 0.0
+    )  # background noise is < 7
     # the mean of two sensors: symmetric around the threshold
-    m = P._p_pair(250.0, 250.0, 1, 250.0, 0.9, 0.2, True)
+    m = observation_table._p_pair(250.0, 250.0, 1, 250.0, 0.9, 0.2, True)
     assert m == pytest.approx(0.5, abs=0.02)
 
 
@@ -110,7 +113,7 @@ def _run_both(pm, world, ticks: int, commands, observations):
             pf, meta, np.uint64(11), t + 1, left, right, 1 + t % 3, o, pm.table, params, pm.field,
             pm.model, pm.free_xy, scratch, stamps, belief,
         )  # fmt: skip
-        ref_pf, ref_meta, ref_b = P.pf_step_reference(
+        ref_pf, ref_meta, ref_b = reference.pf_step_reference(
             ref_pf, ref_meta, 11, t + 1, left, right, 1 + t % 3, o, pm, params, world.n_states
         )
         n = int(meta[0])
@@ -191,7 +194,7 @@ def test_the_compiled_collision_rule_equals_the_numpy_reference(pm) -> None:
         dx, dy = d * math.cos(heading), d * math.sin(heading)
         new_theta = heading + rng.uniform(-0.3, 0.3)
         got = P._collide(pm.field, pm.model, x, y, dx, dy, new_theta)
-        want = P._collide_reference(pm.field, pm.model, x, y, dx, dy, new_theta)
+        want = reference._collide_reference(pm.field, pm.model, x, y, dx, dy, new_theta)
         assert got[2] == want[2]
         assert got[0] == pytest.approx(want[0], abs=1e-9)
         assert got[1] == pytest.approx(want[1], abs=1e-9)
@@ -265,3 +268,20 @@ def test_particles_moved_by_the_encoders_follow_a_robot_whose_right_motor_fails(
     by_commands = _follow_with_failing_right_motor(world, pm, encoders=False)
     assert by_encoders >= 0.8
     assert by_encoders > by_commands + 0.1
+
+
+def test_particle_maps_are_cached_by_the_maps_content_and_the_cache_is_bounded() -> None:
+    small = {"resolution_mm": 40.0, "n_headings": 2}
+    a, b = load_map("default"), load_map("default")
+    assert a is not b
+    assert observation_table.map_digest(a) == observation_table.map_digest(b)
+    pm_a = observation_table.particle_map(a, CODER, **small)
+    assert observation_table.particle_map(b, CODER, **small) is pm_a
+    other = load_map("empty")
+    assert observation_table.map_digest(other) != observation_table.map_digest(a)
+    pm_other = observation_table.particle_map(other, CODER, **small)
+    assert pm_other is not pm_a
+    assert pm_other.field.shape == other.grid.shape
+    for k in range(observation_table._CACHE_SIZE + 3):
+        observation_table.particle_map(other, CODER, resolution_mm=40.0 + k, n_headings=2)
+    assert len(observation_table._CACHE) == observation_table._CACHE_SIZE

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from twolayer.arch.config import TrackerConfig
+from twolayer.arch.reference import tracker_step
 from twolayer.arch.tracker import (
     EventModel,
     Tracker,
@@ -13,7 +14,6 @@ from twolayer.arch.tracker import (
     reward_of,
     sparse_events,
     tracker_arrays,
-    tracker_step,
     tracker_step_nb,
 )
 from twolayer.errors import InputError

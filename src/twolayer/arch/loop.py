@@ -55,14 +55,8 @@ from twolayer.arch.config import (
     TrackerConfig,
     TrackerKind,
 )
-from twolayer.arch.particles import (
-    PARAM_SIZE,
-    init_particles,
-    n_bins,
-    pack_params,
-    particle_map,
-    pf_step_nb,
-)
+from twolayer.arch.observation_table import particle_map
+from twolayer.arch.particles import PARAM_SIZE, init_particles, n_bins, pack_params, pf_step_nb
 from twolayer.arch.streams import BLOCK, Streams, start_sim
 from twolayer.arch.tracker import (
     TS_MOST_LIKELY,

@@ -1,6 +1,6 @@
 """A map-based particle tracker: the belief over abstract states from poses on the map.
 
-The event tracker (:mod:`twolayer.arch.tracker`) follows DESIGN.md §2: a belief over the 64
+The event tracker (:mod:`twolayer.arch.tracker`) keeps a belief over the 64
 abstract states, moved by the estimated event model and corrected by the per-state
 observation probabilities. On the default map it loses the robot after one to three events
 (docs/architecture-2layer.md): an abstract state hides where in its cell and at which exact
@@ -18,7 +18,7 @@ Per update, with the commanded wheel speeds (L, R) of the m ticks since the last
 the observation o after them (the loop updates when the observation or the command changes,
 and at least every ``update_ticks`` ticks; m = 1 is one tick):
 
-1. motion: every particle moves by the simulator's kinematics (DESIGN.md §3) with widened
+1. motion: every particle moves by the simulator's kinematics (docs/simulator.md) with widened
    noise: each half-turn is ``h = (R − L)/200 · (1 + turn_noise·(2u₀ − 1)) + jitter·(2u₂ −
    1)/√m`` [rad], the move ``(R + L)/4 · (1 + move_noise·(2u₁ − 1))`` [mm]; m ticks compose
    to a turn of m·h, a move of ``(R + L)/4 · sin(m·h₀)/sin(h₀)`` (h₀ the noise-free
@@ -29,7 +29,8 @@ and at least every ``update_ticks`` ticks; m = 1 is one tick):
    the new heading (a bump);
 2. correction: each weight is multiplied by ``Π_i p_i^bit_i (1 − p_i)^(1 − bit_i)``, where
    ``p_i`` is the probability that pseudo-sensor i reads 1 at the particle's pose under the
-   simulator's IR noise (:func:`observation_table`; clipped to ``[floor, 1 − floor]``);
+   simulator's IR noise (:mod:`twolayer.arch.observation_table`; clipped to ``[floor,
+   1 − floor]``);
 3. the belief over abstract states is the weighted histogram of the particles' states;
 4. resampling (systematic) when the effective sample size falls below half the particles or
    when ℓ_fast has fallen below 0.9·ℓ_slow (below), and after 8 updates without one while
@@ -41,10 +42,10 @@ and at least every ``update_ticks`` ticks; m = 1 is one tick):
    at random free poses, where ℓ_fast and ℓ_slow are fast and slow running means of the
    observations' average likelihood.
 
-Random numbers come from a counter-based generator (splitmix64 of a per-episode seed and the
-tick, particle and draw indices), so the compiled kernel and its NumPy reference
-(:func:`pf_step_reference`) draw the same numbers without a shared stream, and a run depends
-only on its seed.
+Random numbers come from a counter-based generator (:mod:`twolayer.arch.counter_rng`:
+splitmix64 of a per-episode seed and the tick, particle and draw indices), so the compiled
+kernel and its NumPy reference (:func:`twolayer.arch.reference.pf_step_reference`) draw the
+same numbers without a shared stream, and a run depends only on its seed.
 
 **Assumptions.** The tracker's sensor model is the nominal one (no impairment), as the
 planner's model is estimated once without faults; the likelihood floor absorbs the mismatch.
@@ -55,36 +56,28 @@ intermittent actuator failure stay inside the cloud.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numba import njit
 
 from twolayer.arch.coder import N_PSEUDO
-from twolayer.arch.config import CoderConfig, TrackerConfig
-from twolayer.sim import World, kernels
-from twolayer.sim.faults import Faults
-from twolayer.sim.kernels import S_RAW, STATE_SIZE
-from twolayer.sim.robot import (
-    IR_MAX,
-    IR_NOISE_FLOOR,
-    IR_NOISE_RANGE,
-    RING_RADIUS_MM,
-)
-from twolayer.sim.simulator import robot_model
+from twolayer.arch.config import TrackerConfig
+from twolayer.arch.counter_rng import uniform, uniform3
+from twolayer.arch.observation_table import Q_LEVELS, ParticleMap
+from twolayer.sim import kernels
+from twolayer.sim.robot import RING_RADIUS_MM
 
 __all__ = [
     "PARAM_SIZE",
     "P_SIZE",
-    "ParticleMap",
     "init_particles",
     "n_bins",
-    "particle_map",
+    "pack_params",
     "pf_step_nb",
-    "pf_step_reference",
-    "uniform",
 ]
+
+_Q_INV = 1.0 / Q_LEVELS
+"""The probability of one step of the observation table's bytes."""
 
 P_SIZE = 4
 """Columns of the particle array: x [mm], y [mm], theta [rad], weight."""
@@ -128,81 +121,8 @@ BIN_HEADINGS = 12
 _FRESH_TRIGGER = 0.1
 """A drop of ℓ_fast below 0.9·ℓ_slow forces a resampling with fresh particles."""
 
-_STRIDE_BITS = 22  # counter = (tick << 22) | (index << 2) | draw
 _RESAMPLE_INDEX = (1 << 20) - 1  # the index of the resampling draw
 _INJECT_BASE = 1 << 19  # indices of the injected particles' draws
-
-
-@njit(cache=True, inline="always")
-def _splitmix(seed: np.uint64, tick: np.uint64, index: Any, draw: np.uint64) -> Any:
-    """splitmix64 (Steele, Lea & Flood 2014) of ``seed`` plus the counter
-    ``(tick << 22) | (index << 2) | draw`` times the golden-ratio increment; all uint64
-    (scalars here; the NumPy reference calls the plain function on arrays of indices)."""
-    c = (tick << np.uint64(_STRIDE_BITS)) | ((index << np.uint64(2)) | draw)
-    z = seed + (c + np.uint64(1)) * np.uint64(0x9E3779B97F4A7C15)
-    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    return z ^ (z >> np.uint64(31))
-
-
-_U53 = 1.0 / 9007199254740992.0
-_U21 = 1.0 / (1 << 21)
-_MASK21 = (1 << 21) - 1
-
-
-@njit(cache=True, inline="always")
-def uniform(seed: np.uint64, tick: int, index: int, draw: int) -> float:
-    """A U[0, 1) draw: the top 53 bits of :func:`_splitmix` of the counter."""
-    z = _splitmix(seed, np.uint64(tick), np.uint64(index), np.uint64(draw))
-    return float(z >> np.uint64(11)) * _U53
-
-
-@njit(cache=True, inline="always")
-def uniform3(seed: np.uint64, tick: int, index: int) -> tuple[float, float, float]:
-    """Three U[0, 1) draws on a 2⁻²¹ grid from the bits 43..63, 22..42 and 1..21 of one
-    :func:`_splitmix` hash (draw 3 of the counter)."""
-    z = _splitmix(seed, np.uint64(tick), np.uint64(index), np.uint64(3))
-    m = np.uint64(_MASK21)
-    return (
-        float(z >> np.uint64(43)) * _U21,
-        float((z >> np.uint64(22)) & m) * _U21,
-        float((z >> np.uint64(1)) & m) * _U21,
-    )
-
-
-def _splitmix_np(seed: np.uint64, tick: int, index: np.ndarray, draw: int) -> np.ndarray:
-    """:func:`_splitmix` for an array of indices (uint64 wrap-around is intended)."""
-    idx = np.asarray(index, dtype=np.uint64)
-    with np.errstate(over="ignore"):
-        return np.asarray(
-            _splitmix.py_func(np.uint64(seed), np.uint64(tick), idx, np.uint64(draw)),
-            dtype=np.uint64,
-        )
-
-
-def _uniform3_np(
-    seed: np.uint64, tick: int, index: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`uniform3` for an array of indices."""
-    z = _splitmix_np(seed, tick, index, 3)
-    m = np.uint64(_MASK21)
-    return (
-        (z >> np.uint64(43)).astype(np.float64) * _U21,
-        ((z >> np.uint64(22)) & m).astype(np.float64) * _U21,
-        ((z >> np.uint64(1)) & m).astype(np.float64) * _U21,
-    )
-
-
-def _uniform_np(seed: np.uint64, tick: int, index: np.ndarray, draw: int) -> np.ndarray:
-    """:func:`uniform` for an array of indices (the reference's draws)."""
-    return (_splitmix_np(seed, tick, index, draw) >> np.uint64(11)).astype(np.float64) * _U53
-
-
-# ---- the observation table and the free poses --------------------------------------------
-
-_Q_LEVELS = 255
-_Q_INV = 1.0 / _Q_LEVELS
-"""The table holds each probability as the nearest of 0, 1/255, ..., 1 (one byte)."""
 
 _TRIG_N = 4096
 _TRIG_ANGLES = -math.pi + np.arange(_TRIG_N) * (2.0 * math.pi / _TRIG_N)
@@ -252,183 +172,6 @@ def _collide(
             if kernels.ring_clear(field, model, x + tx, y + ty):
                 return x + tx, y + ty, False
     return x, y, False
-
-
-@dataclass(frozen=True, eq=False)
-class ParticleMap:
-    """What the particle tracker knows of a map and a coder.
-
-    Attributes:
-        table: (H, NY, NX, 4) uint8, 255 · P(bit_i = 1) (rounded) at the pose bin (heading
-            bin h, y bin j, x bin i) for the pseudo-sensors in bit order, under the
-            simulator's IR noise (0/1 without noise). Heading bin h covers
-            ``[−π + h·2π/H, −π + (h + 1)·2π/H)``; x/y bins are ``resolution_mm`` wide from 0.
-        resolution_mm: the x/y bin width [mm].
-        free_xy: (M, 2) centres [mm] of the x/y bins whose pose is collision-free, sorted
-            by position (cell) index.
-        position_start: (P + 1,) ``free_xy[position_start[p]:position_start[p + 1]]`` are
-            those in position p.
-        field: the simulator's clearance field of the map (uint8, see
-            :func:`twolayer.sim.kernels.clearance_field`).
-        model: the simulator's packed model (noise off, no faults) for ``state_of``.
-    """
-
-    table: np.ndarray
-    resolution_mm: float
-    free_xy: np.ndarray
-    position_start: np.ndarray
-    field: np.ndarray
-    model: np.ndarray
-
-    @property
-    def n_headings(self) -> int:
-        return int(self.table.shape[0])
-
-
-@njit(cache=True)
-def _p_at_least(r: float, threshold: float, lo: float, span: float, noise: bool) -> float:
-    """P(reading ≥ threshold) for a sensor whose noise-free reading is r."""
-    if not noise:
-        return 1.0 if r >= threshold else 0.0
-    if r < IR_NOISE_FLOOR:  # uniform integers 0..floor − 1
-        n = 0
-        for k in range(int(IR_NOISE_FLOOR)):
-            if k >= threshold:
-                n += 1
-        return n / IR_NOISE_FLOOR
-    if threshold > IR_MAX:
-        return 0.0
-    # min(r·(lo + span·u), IR_MAX) ≥ threshold  ⟺  u ≥ (threshold / r − lo) / span
-    q = (threshold / r - lo) / span
-    return min(max(1.0 - q, 0.0), 1.0)
-
-
-_MEAN_NODES = 64
-
-
-@njit(cache=True)
-def _p_pair(
-    a: float, b: float, combine: int, threshold: float, lo: float, span: float, noise: bool
-) -> float:
-    """P(the pair's combined value ≥ threshold): ``max`` exactly, ``mean`` by the midpoint
-    rule over the first sensor's noise (64 nodes)."""
-    if combine == 0:
-        pa = _p_at_least(a, threshold, lo, span, noise)
-        pb = _p_at_least(b, threshold, lo, span, noise)
-        return 1.0 - (1.0 - pa) * (1.0 - pb)
-    if not noise:
-        return 1.0 if 0.5 * (a + b) >= threshold else 0.0
-    total = 0.0
-    for k in range(_MEAN_NODES):
-        u = (k + 0.5) / _MEAN_NODES
-        if a < IR_NOISE_FLOOR:
-            va = float(math.floor(u * IR_NOISE_FLOOR))
-        else:
-            va = min(a * (lo + span * u), IR_MAX)
-        total += _p_at_least(b, 2.0 * threshold - va, lo, span, noise)
-    return total / _MEAN_NODES
-
-
-@njit(cache=True)
-def _fill_table(
-    field: np.ndarray,
-    model: np.ndarray,
-    table: np.ndarray,
-    res: float,
-    pairs: np.ndarray,
-    combine: int,
-    threshold: float,
-    lo: float,
-    span: float,
-    noise: bool,
-) -> None:
-    n_h, n_y, n_x, _ = table.shape
-    state = np.zeros(STATE_SIZE)
-    rand = np.zeros((1, kernels.UNIFORMS_PER_TICK))
-    for h in range(n_h):
-        theta = -math.pi + (h + 0.5) * (2.0 * math.pi / n_h)
-        for j in range(n_y):
-            for i in range(n_x):
-                state[0] = (i + 0.5) * res
-                state[1] = (j + 0.5) * res
-                state[2] = theta
-                state[kernels.S_RAW_OK] = 0.0
-                kernels.sense(field, model, state, rand, 0)
-                for b in range(N_PSEUDO):
-                    table[h, j, i, b] = _p_pair(
-                        state[S_RAW + pairs[b, 0]],
-                        state[S_RAW + pairs[b, 1]],
-                        combine,
-                        threshold,
-                        lo,
-                        span,
-                        noise,
-                    )
-
-
-_CACHE: dict[tuple, ParticleMap] = {}
-
-
-def particle_map(
-    world: World,
-    coder: CoderConfig | None = None,
-    *,
-    noise: bool = True,
-    resolution_mm: float = 4.0,
-    n_headings: int = 72,
-) -> ParticleMap:
-    """The observation table and free poses of ``world`` for ``coder`` (cached per world,
-    by identity, and settings; about a second on the default map)."""
-    coder = coder if coder is not None else CoderConfig()
-    key = (id(world), coder, noise, float(resolution_mm), int(n_headings))
-    hit = _CACHE.get(key)
-    if hit is not None and hit.field.shape == world.grid.shape:
-        return hit
-    res_grid = float(world.resolution_mm)
-    field = kernels.clearance_field(np.asarray(world.grid), res_grid)
-    model = robot_model(res_grid, Faults(), noise=False, state_grid=world.state_grid)
-    ny_grid, nx_grid = world.grid.shape
-    n_x = math.ceil(nx_grid * res_grid / resolution_mm)
-    n_y = math.ceil(ny_grid * res_grid / resolution_mm)
-    probs = np.zeros((int(n_headings), n_y, n_x, N_PSEUDO))
-    lo, hi = IR_NOISE_RANGE
-    _fill_table(
-        field,
-        model,
-        probs,
-        float(resolution_mm),
-        coder.pair_array(),
-        coder.combine_code,
-        float(coder.threshold),
-        float(lo),
-        float(hi - lo),
-        bool(noise),
-    )
-    table = np.rint(probs * _Q_LEVELS).astype(np.uint8)
-    xs = (np.arange(n_x) + 0.5) * resolution_mm
-    ys = (np.arange(n_y) + 0.5) * resolution_mm
-    mx, my = np.meshgrid(xs, ys)
-    gx, gy = mx.ravel(), my.ravel()
-    inv = 1.0 / res_grid
-    pts = list(zip(gx.tolist(), gy.tolist(), strict=True))
-    clear = np.array([_clearance(field, inv, x, y) for x, y in pts])
-    pos = np.array(
-        [world.position_of(x, y) if c else -1 for (x, y), c in zip(pts, clear, strict=True)]
-    )
-    keep = clear & (pos >= 0)
-    order = np.argsort(pos[keep], kind="stable")
-    free_xy = np.ascontiguousarray(np.stack([gx[keep], gy[keep]], axis=1)[order])
-    counts = np.bincount(pos[keep], minlength=world.n_positions)
-    position_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    for a in (table, free_xy, position_start, field, model):
-        a.setflags(write=False)
-    pm = ParticleMap(table, float(resolution_mm), free_xy, position_start, field, model)
-    _CACHE[key] = pm
-    return pm
-
-
-def _clearance(field: np.ndarray, inv_res: float, x: float, y: float) -> bool:
-    return bool(kernels.field_at(field, inv_res, x, y) >= RING_RADIUS_MM)
 
 
 _PARAMS: dict[tuple[int, TrackerConfig], tuple[ParticleMap, np.ndarray]] = {}
@@ -749,167 +492,3 @@ def pf_step_nb(
         meta[_M_N] = m
         if fresh > 0 and fresh_frac > 0.0:
             meta[_M_FAST] = slow  # the fresh particles answer this drop once
-
-
-def _collide_reference(
-    field: np.ndarray,
-    model: np.ndarray,
-    x: float,
-    y: float,
-    dx: float,
-    dy: float,
-    new_theta: float,
-) -> tuple[float, float, bool]:
-    """NumPy reference of :func:`_collide`: the ring's hits tested point by point."""
-    ring = kernels.unpack_model(model).ring
-    hx, hy = x + dx, y + dy
-    c, s = math.cos(new_theta), math.sin(new_theta)
-    hits = [
-        (ox, oy) for ox, oy in ring if kernels.field_at(field, model[0], hx + ox, hy + oy) < 0.0
-    ]
-    if not hits:
-        return hx, hy, False
-    cos_sector = kernels.COS_SECTOR
-    for ox, oy in hits:
-        dot = (ox * c + oy * s) / math.hypot(ox, oy)
-        if dot >= cos_sector or dot <= -cos_sector:
-            return x, y, True
-    sx = sum(h[0] for h in hits)
-    sy = sum(h[1] for h in hits)
-    norm = math.hypot(sx, sy)
-    if norm > 0.0:
-        nx, ny = sx / norm, sy / norm
-        into = dx * nx + dy * ny
-        if into > 0.0:
-            tx, ty = dx - into * nx, dy - into * ny
-            free = all(
-                kernels.field_at(field, model[0], x + tx + ox, y + ty + oy) >= 0.0
-                for ox, oy in ring
-            )
-            if free:
-                return x + tx, y + ty, False
-    return x, y, False
-
-
-def pf_step_reference(
-    pf: np.ndarray,
-    meta: np.ndarray,
-    seed: int,
-    tick: int,
-    left: int,
-    right: int,
-    ticks: int,
-    o: int,
-    pm: ParticleMap,
-    params: np.ndarray,
-    n_states: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """NumPy reference of :func:`pf_step_nb`: returns (particles, meta, belief), new arrays
-    (the belief is empty when ``o`` < 0: the kernel leaves it as it was)."""
-    pf = np.array(pf, dtype=np.float64)
-    meta = np.array(meta, dtype=np.float64)
-    seed64 = np.uint64(seed)
-    n = int(meta[_M_N])
-    live = pf[:n]
-    idx = np.arange(n)
-    u0, u1, u2 = _uniform3_np(seed64, tick, idx)
-    half0 = (right - left) / 200.0
-    fm = float(ticks)
-    chord = fm if half0 == 0.0 else math.sin(fm * half0) / math.sin(half0)
-    jitter = params[_P_JITTER] / math.sqrt(fm)
-    half = fm * (half0 * (1.0 + params[_P_TURN] * (2.0 * u0 - 1.0)) + jitter * (2.0 * u2 - 1.0))
-    theta = live[:, 2] + half
-    d = (right + left) / 4.0 * (1.0 + params[_P_MOVE] * (2.0 * u1 - 1.0)) * chord
-    k = ((theta + math.pi) * (_TRIG_N / (2.0 * math.pi)) + 0.5).astype(np.int64) & (_TRIG_N - 1)
-    cos = _COS[k]
-    sin = _SIN[k]
-    finv = params[_P_FIELD_INV_RES]
-    new_theta = np.array([kernels.wrap_angle(v) for v in theta + half])
-    for i in range(n):
-        if d[i] == 0.0:
-            continue
-        dx, dy = d[i] * cos[i], d[i] * sin[i]
-        x0, y0 = live[i, 0], live[i, 1]
-        if kernels.field_at(pm.field, finv, x0 + dx, y0 + dy) >= params[_P_RING]:
-            live[i, 0], live[i, 1] = x0 + dx, y0 + dy
-            continue
-        x, y, old_heading = _collide_reference(pm.field, pm.model, x0, y0, dx, dy, new_theta[i])
-        live[i, 0], live[i, 1] = x, y
-        if old_heading:
-            new_theta[i] = live[i, 2]
-    live[:, 2] = new_theta
-    if o < 0:
-        pf[:n] = live
-        return pf, meta, np.empty(0)
-    table = pm.table
-    n_h, n_y, n_x, _ = table.shape
-    inv = params[_P_INV_RES]
-    h = np.clip(((live[:, 2] + math.pi) * (n_h / (2.0 * math.pi))).astype(np.int64), 0, n_h - 1)
-    j = np.minimum(np.where(live[:, 1] > 0, live[:, 1] * inv, 0).astype(np.int64), n_y - 1)
-    i = np.minimum(np.where(live[:, 0] > 0, live[:, 0] * inv, 0).astype(np.int64), n_x - 1)
-    q = table[h, j, i].astype(np.int64)
-    lik = np.ones(n)
-    for b in range(N_PSEUDO):
-        lik = lik * params[(_P_LUT if (o >> b) & 1 else _P_LUT + 256) + q[:, b]]
-    w = live[:, 3] * lik
-    total = float(sum(w.tolist()))  # the kernel's left-to-right order
-    sq = float(sum((w * w).tolist()))
-    states = [kernels.state_of(pm.model, a, b, c) for a, b, c in live[:, :3]]
-    slow, fast = meta[_M_SLOW], meta[_M_FAST]
-    slow = total if slow == 0.0 else slow + params[_P_SLOW] * (total - slow)
-    fast = total if fast == 0.0 else fast + params[_P_FAST] * (total - fast)
-    meta[_M_SLOW], meta[_M_FAST] = slow, fast
-    belief = np.zeros(n_states)
-    if total > 0.0:
-        for st, ww in zip(states, w, strict=True):
-            if st >= 0:
-                belief[st] += ww
-        inv_t = 1.0 / total
-        w = w * inv_t
-        sq = sq * (inv_t * inv_t)
-    else:
-        w = np.full(n, 1.0 / n)
-        for st in states:
-            if st >= 0:
-                belief[st] += 1.0 / n
-        sq = 1.0 / n
-    live[:, 3] = w
-    mass = float(sum(belief.tolist()))
-    belief = belief / mass if mass > 0.0 else np.full(n_states, 1.0 / n_states)
-    ratio = fast / slow if slow > 0.0 else 1.0
-    fresh_frac = max(0.0, 1.0 - ratio)
-    meta[_M_SINCE] += 1.0
-    resize = meta[_M_SINCE] >= _RESIZE_UPDATES and n > params[_P_NMIN]
-    if sq * n > 2.0 or fresh_frac > _FRESH_TRIGGER or resize:
-        meta[_M_SINCE] = 0.0
-        meta[_M_STAMP] += 1.0
-        nbx, nby = _bin_grid(pm.field, finv)
-        occupied = len({_pose_bin(a, b, c, nbx, nby) for a, b, c in live[:, :3]})
-        m = int(min(max(params[_P_PER_STATE] * occupied, params[_P_NMIN]), params[_P_NMAX]))
-        fresh = min(max(int(params[_P_INJECT]), int(fresh_frac * m)), m // 2)
-        keep = m - fresh
-        u = float(_uniform_np(seed64, tick, np.array([_RESAMPLE_INDEX]), 0)[0])
-        picks = []
-        c, jj = w[0], 0
-        for k in range(keep):
-            target = (k + u) / keep
-            while c < target and jj < n - 1:
-                jj += 1
-                c += w[jj]
-            picks.append(jj)
-        new = pf.copy()
-        new[:n] = live
-        new[:keep, :3] = live[picks, :3]
-        fidx = _INJECT_BASE + np.arange(fresh)
-        n_free = pm.free_xy.shape[0]
-        f = np.minimum((_uniform_np(seed64, tick, fidx, 0) * n_free).astype(np.int64), n_free - 1)
-        new[keep:m, 0:2] = pm.free_xy[f]
-        new[keep:m, 2] = -math.pi + 2.0 * math.pi * _uniform_np(seed64, tick, fidx, 1)
-        new[:m, 3] = 1.0 / m
-        pf = new
-        meta[_M_N] = m
-        if fresh > 0 and fresh_frac > 0.0:
-            meta[_M_FAST] = slow
-    else:
-        pf[:n] = live
-    return pf, meta, belief

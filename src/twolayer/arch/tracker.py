@@ -26,8 +26,8 @@ state ``argmax_{s' ≠ m} T[a, m, s']`` (:func:`expected_next`), −1 otherwise;
 tick.
 
 :func:`tracker_step_nb` is the compiled tick that the controller loop calls, on the arrays of
-an :class:`EventModel`; :func:`tracker_step` is its NumPy reference; :class:`Tracker` wraps
-the compiled one for use from Python.
+an :class:`EventModel`; :func:`twolayer.arch.reference.tracker_step` is its NumPy reference;
+:class:`Tracker` wraps the compiled one for use from Python.
 """
 
 from __future__ import annotations
@@ -53,7 +53,6 @@ __all__ = [
     "reward_of",
     "sparse_events",
     "tracker_arrays",
-    "tracker_step",
     "tracker_step_nb",
 ]
 
@@ -350,39 +349,6 @@ def tracker_step_nb(
     if new == old:
         return 0
     return 1 if new == expected[a, old] else -1
-
-
-def tracker_step(
-    belief: np.ndarray,
-    model: EventModel,
-    a: int,
-    o: int,
-    config: TrackerConfig,
-    ts: np.ndarray,
-    hazard: np.ndarray | None = None,
-) -> tuple[np.ndarray, int]:
-    """NumPy reference of :func:`tracker_step_nb`: returns (new belief, reward); updates ``ts``.
-    ``hazard`` (A, S) replaces the configuration's per-tick hazard when given (the loop
-    passes 0 while a behaviour runs on past its state change)."""
-    b = np.asarray(belief, dtype=float)
-    own, likelihood = tracker_arrays(model, config)
-    hazard = own if hazard is None else hazard
-    h = hazard[a]
-    flow = h * b
-    moving = np.where(b > config.prune, flow, 0.0)
-    pred = b - moving + moving @ model.T[a]
-    pred = pred / pred.sum()
-    ts[TS_EVENTS] += flow.sum()
-    code = config.rule_code
-    if code == 0 or o != int(ts[TS_LAST_OBS]) or (code == 2 and ts[TS_EVENTS] >= config.event_mass):
-        post = pred * likelihood[o]
-        pred = post / post.sum() if post.sum() > 0 else likelihood[o] / likelihood[o].sum()
-        ts[TS_LAST_OBS] = o
-        ts[TS_EVENTS] = 0.0
-    old = int(ts[TS_MOST_LIKELY])
-    new = int(np.argmax(pred))
-    ts[TS_MOST_LIKELY] = new
-    return pred, reward_of(model.expected, a, old, new)
 
 
 class TrackerStep(NamedTuple):
