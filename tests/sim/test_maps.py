@@ -581,3 +581,24 @@ def test_the_memory_estimate_covers_what_building_a_world_takes() -> None:
         tracemalloc.stop()
     assert peak <= world_bytes(spec, 1.0) <= 1.25 * peak
     assert world_bytes(spec, 2.0) * 4 == pytest.approx(world_bytes(spec, 1.0), rel=0.01)
+
+
+def test_the_sim_modules_import_one_another_without_a_cycle() -> None:
+    import ast
+    import graphlib
+
+    import twolayer.sim
+
+    folder = Path(twolayer.sim.__file__).parent
+    graph: dict[str, set[str]] = {}
+    for path in folder.glob("*.py"):
+        if path.stem == "__init__":
+            continue
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("twolayer.sim."):
+                deps.add(node.module.split(".")[2])
+        graph[path.stem] = deps
+    assert "mapspec" in graph["world"]
+    assert "world" in graph["maps"]
+    list(graphlib.TopologicalSorter(graph).static_order())  # raises CycleError on a cycle

@@ -215,7 +215,8 @@ def test_goal_and_sizes_follow_the_state_grid() -> None:
 
 
 def test_the_compiled_disc_test_equals_the_numpy_reference() -> None:
-    from twolayer.sim.world import _disc_is_free, _disc_is_free_reference
+    from twolayer.sim.reference import disc_is_free
+    from twolayer.sim.world import _disc_is_free
 
     rng = np.random.default_rng(10)
     grid = (rng.random((80, 90)) < 0.02).astype(np.uint8)
@@ -224,7 +225,7 @@ def test_the_compiled_disc_test_equals_the_numpy_reference() -> None:
         rng.uniform(41, 139, 400), rng.uniform(41, 119, 400), rng.uniform(1, 40, 400), strict=True
     ):
         got = _disc_is_free(grid, 2.0, x, y, radius)
-        assert got == _disc_is_free_reference(grid, 2.0, x, y, radius)
+        assert got == disc_is_free(grid, 2.0, x, y, radius)
         verdicts.append(got)
     assert 0 < sum(verdicts) < len(verdicts)
 

@@ -38,7 +38,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from twolayer.arch.coder import encode
+from twolayer.arch.coder import N_OBSERVATIONS, N_PSEUDO, encode
 from twolayer.arch.config import CoderConfig, TrackerConfig
 from twolayer.errors import InputError
 
@@ -56,8 +56,6 @@ __all__ = [
     "tracker_step_nb",
 ]
 
-N_PSEUDO = 4
-N_OBS = 16
 _ROW_TOL = 1e-6
 
 # layout of the tracker's float64 scratch state ``ts`` (4,)
@@ -80,7 +78,7 @@ def expected_next(T: np.ndarray, a: int, m: int) -> int:
 
 def _likelihoods(sensor_p: np.ndarray) -> np.ndarray:
     """(16, S): ``L[o, s] = Π_i p_i(s)^bit_i(o) · (1 − p_i(s))^(1 − bit_i(o))``."""
-    obs = np.arange(N_OBS)
+    obs = np.arange(N_OBSERVATIONS)
     bit = (obs[:, None] >> np.arange(N_PSEUDO)[None, :]) & 1  # (16, 4)
     p = sensor_p[None, :, :]  # (1, 4, S)
     per = np.where(bit[:, :, None] == 1, p, 1.0 - p)
@@ -148,9 +146,9 @@ class EventModel:
         joint = None
         if self.joint is not None:
             joint = np.ascontiguousarray(self.joint, dtype=np.float64)
-            if joint.shape != (N_OBS, n_s):
+            if joint.shape != (N_OBSERVATIONS, n_s):
                 raise InputError(
-                    f"EventModel.joint must have shape {(N_OBS, n_s)}, got {joint.shape}"
+                    f"EventModel.joint must have shape {(N_OBSERVATIONS, n_s)}, got {joint.shape}"
                 )
             col = joint.sum(axis=0)
             if not np.all(np.isfinite(joint)) or np.any(joint < 0):
@@ -196,7 +194,8 @@ def tracker_arrays(model: EventModel, config: TrackerConfig) -> tuple[np.ndarray
     ``min(1, 1 / max(1, dwell_scale · dwell))`` and the likelihood mixed with ``obs_mix`` and
     raised to ``obs_weight``."""
     hazard = np.minimum(1.0, 1.0 / np.maximum(config.dwell_scale * model.dwell, 1.0))
-    lik = ((1.0 - config.obs_mix) * model.likelihood + config.obs_mix / N_OBS) ** config.obs_weight
+    mixed = (1.0 - config.obs_mix) * model.likelihood + config.obs_mix / N_OBSERVATIONS
+    lik = mixed**config.obs_weight
     return np.ascontiguousarray(hazard), np.ascontiguousarray(lik)
 
 
@@ -445,6 +444,6 @@ class Tracker:
 
 
 def _check_obs(o: int) -> int:
-    if not 0 <= int(o) < N_OBS:
+    if not 0 <= int(o) < N_OBSERVATIONS:
         raise InputError(f"observation {o} is not in 0..15")
     return int(o)

@@ -104,7 +104,6 @@ __all__ = [
     "UNIFORMS_PER_TICK",
     "Model",
     "clearance_field",
-    "first_overlap",
     "pack_model",
     "place_rows",
     "ring_clear",
@@ -717,16 +716,6 @@ def place_rows(
         state[S_STATE] = state_of(model, state[S_X], state[S_Y], state[S_THETA])
         _sense_raw(field, model, state)
         _sense_row(model, state, rand[t, robots[j]])
-    return -1
-
-
-@njit(**_COMPILE)
-def first_overlap(field: np.ndarray, model: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> int:
-    """The first index i whose ring at (xs[i], ys[i]) [mm] is not clear (:func:`ring_clear`),
-    −1 when all are clear."""
-    for i in range(xs.shape[0]):
-        if not ring_clear(field, model, xs[i], ys[i]):
-            return i
     return -1
 
 

@@ -13,10 +13,11 @@ y north)::
     [[circles]]                  # centre_mm, radius_mm
 
 Reading goes in three steps: `tomllib` turns the text into plain values; `parse_map` checks
-every key and value and returns a `MapSpec` (errors name the file and the line of the
-offending key, found in the source text by `_KeyLocator`); `build_world` rasterises the spec
-into the occupancy grid and checks that every state cell has room for the robot.
-`load_map` does all three for a preset name or a path.
+every key and value and returns a `MapSpec` (:mod:`twolayer.sim.mapspec`; errors name the
+file and the line of the offending key, found in the source text by
+`twolayer.sim.toml_keys.KeyLocator`); `build_world` rasterises the spec into the occupancy
+grid and checks that every state cell has room for the robot. `load_map` does all three for
+a preset name or a path.
 """
 
 from __future__ import annotations
@@ -25,7 +26,6 @@ import math
 import re
 import tomllib
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -34,7 +34,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from twolayer.errors import InputError
+from twolayer.sim.mapspec import (
+    Circle,
+    MapError,
+    MapSpec,
+    Point,
+    Rectangle,
+    StateGrid,
+    Wall,
+)
 from twolayer.sim.states import N_HEADINGS, Heading
+from twolayer.sim.toml_keys import KeyLocator, KeyPath, locate
 from twolayer.sim.world import ROBOT_RADIUS_MM, World
 
 __all__ = [
@@ -74,261 +84,6 @@ PRESETS: Mapping[str, str] = {
 
 _EPS = 1e-9
 
-Point = tuple[float, float]
-KeyPath = tuple[str | int, ...]
-
-
-class MapError(InputError):
-    """A map file that cannot be read: the message names the file, line and problem."""
-
-
-# ---- the map as plain values --------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Wall:
-    """A thick straight wall: the segment ``start_mm → end_mm`` widened to ``thickness_mm``.
-
-    The wall is the rectangle of points within ``thickness_mm / 2`` of the segment's line,
-    extended by ``thickness_mm / 2`` beyond both ends (square caps, so walls that meet at a
-    corner close it).
-    """
-
-    start_mm: Point
-    end_mm: Point
-    thickness_mm: float
-
-    def corners(self) -> NDArray[np.float64]:
-        """The wall's four corners [mm], shape ``(4, 2)`` (x, y), counter-clockwise."""
-        p = np.asarray(self.start_mm, dtype=np.float64)
-        q = np.asarray(self.end_mm, dtype=np.float64)
-        u = (q - p) / np.hypot(*(q - p))
-        n = np.array([-u[1], u[0]])
-        h = 0.5 * self.thickness_mm
-        a, b = p - h * u, q + h * u
-        return np.array([a - h * n, b - h * n, b + h * n, a + h * n])
-
-
-@dataclass(frozen=True)
-class Rectangle:
-    """An axis-aligned box obstacle (or wall) ``[min_mm, max_mm]`` [mm], closed."""
-
-    min_mm: Point
-    max_mm: Point
-
-
-@dataclass(frozen=True)
-class Circle:
-    """A disc obstacle of ``radius_mm`` around ``centre_mm`` [mm], closed."""
-
-    centre_mm: Point
-    radius_mm: float
-
-
-@dataclass(frozen=True)
-class StateGrid:
-    """The grid of positions: ``rows × cols`` squares of ``cell_mm``, south-west corner
-    ``origin_mm``; ``goal`` is the goal state (``4·position + heading``)."""
-
-    origin_mm: Point
-    cell_mm: float
-    rows: int
-    cols: int
-    goal: int
-
-    @property
-    def n_states(self) -> int:
-        """Number of abstract states, ``4 · rows · cols``."""
-        return N_HEADINGS * self.rows * self.cols
-
-
-@dataclass(frozen=True)
-class MapSpec:
-    """A validated map: everything a map file says, as plain values (lengths in mm).
-
-    ``source`` (the file it came from) and ``locations`` (key path → (line, column) in that
-    file) serve error messages only and take no part in equality.
-    """
-
-    name: str
-    description: str
-    width_mm: float
-    height_mm: float
-    border_mm: float
-    states: StateGrid
-    walls: tuple[Wall, ...] = ()
-    rectangles: tuple[Rectangle, ...] = ()
-    circles: tuple[Circle, ...] = ()
-    source: str = field(default="<map>", compare=False)
-    locations: Mapping[KeyPath, tuple[int, int]] = field(
-        default_factory=dict, compare=False, repr=False
-    )
-
-    def error(self, path: KeyPath, message: str) -> MapError:
-        """A `MapError` at the line of ``path`` (or of its nearest located parent)."""
-        line, col = _locate(self.locations, path)
-        return MapError(message, path=self.source, line=line, column=col)
-
-
-# ---- locating keys in the TOML source ----------------------------------------------------
-
-_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
-
-
-class _KeyLocator:
-    """Finds the line and column of every table header and ``key =`` in a TOML text.
-
-    A small lexer, not a parser: it follows strings (basic, literal, multi-line), comments
-    and brackets so that only keys at the start of a logical line count, and it numbers the
-    elements of arrays of tables (``[[walls]]`` → ``("walls", 0)``, ``("walls", 1)``, ...).
-    Keys inside inline tables are not located; errors there point at the enclosing key.
-    """
-
-    def __init__(self, text: str) -> None:
-        self.locations: dict[KeyPath, tuple[int, int]] = {}
-        self._arrays: dict[KeyPath, int] = {}
-        self._table: KeyPath = ()
-        self._scan(text)
-
-    def _scan(self, text: str) -> None:
-        depth = 0  # open brackets/braces of a value spanning several lines
-        in_string: str | None = None  # the closing delimiter of an open multi-line string
-        for lineno, line in enumerate(text.splitlines(), start=1):
-            i = 0
-            if in_string is None and depth == 0:
-                stripped = line.lstrip()
-                col = len(line) - len(stripped)
-                if stripped.startswith("["):
-                    i = self._header(stripped, lineno, col + 1)
-                    if i < 0:
-                        continue
-                    i += col
-                elif stripped and not stripped.startswith("#"):
-                    end = self._key(stripped, lineno, col + 1)
-                    if end < 0:
-                        continue
-                    i = col + end
-            depth, in_string = self._skip_value(line, i, depth, in_string)
-
-    def _header(self, text: str, lineno: int, col: int) -> int:
-        is_array = text.startswith("[[")
-        start = 2 if is_array else 1
-        parts, end = _read_key(text, start)
-        if parts is None:
-            return -1
-        close = "]]" if is_array else "]"
-        if not text[end:].lstrip().startswith(close):
-            return -1
-        resolved: list[str | int] = []
-        for k, part in enumerate(parts):
-            resolved.append(part)
-            key = tuple(resolved)
-            last = k == len(parts) - 1
-            if last and is_array:
-                self._arrays[key] = self._arrays.get(key, 0) + 1
-                for old in [a for a in self._arrays if len(a) > len(key) and a[: len(key)] == key]:
-                    del self._arrays[old]
-            if key in self._arrays and (is_array or not last):
-                if last:
-                    self.locations.setdefault(key, (lineno, col))
-                resolved.append(self._arrays[key] - 1)
-        self._table = tuple(resolved)
-        self.locations.setdefault(self._table, (lineno, col))
-        return text.index(close, end) + len(close)
-
-    def _key(self, text: str, lineno: int, col: int) -> int:
-        parts, end = _read_key(text, 0)
-        if parts is None or not text[end:].lstrip().startswith("="):
-            return -1
-        self.locations.setdefault((*self._table, *parts), (lineno, col))
-        return text.index("=", end) + 1
-
-    @staticmethod
-    def _skip_value(line: str, i: int, depth: int, in_string: str | None) -> tuple[int, str | None]:
-        n = len(line)
-        while i < n:
-            if in_string is not None:
-                j = line.find(in_string, i)
-                if j < 0:
-                    return depth, in_string
-                if in_string == '"""':
-                    backslashes = len(line[:j]) - len(line[:j].rstrip("\\"))
-                    if backslashes % 2:
-                        i = j + 1
-                        continue
-                i, in_string = j + 3, None
-                continue
-            c = line[i]
-            if c == "#":
-                break
-            if line.startswith('"""', i) or line.startswith("'''", i):
-                in_string, i = line[i : i + 3], i + 3
-            elif c in "\"'":
-                i = _end_of_string(line, i)
-            elif c in "[{":
-                depth, i = depth + 1, i + 1
-            elif c in "]}":
-                depth, i = max(0, depth - 1), i + 1
-            else:
-                i += 1
-        return depth, in_string
-
-
-def _end_of_string(line: str, i: int) -> int:
-    """Index just past the single-line string that opens at ``line[i]``."""
-    quote = line[i]
-    j = i + 1
-    while j < len(line):
-        if quote == '"' and line[j] == "\\":
-            j += 2
-            continue
-        if line[j] == quote:
-            return j + 1
-        j += 1
-    return j
-
-
-def _read_key(text: str, i: int) -> tuple[list[str] | None, int]:
-    """A dotted key at ``text[i:]`` as its parts, and the index just past it."""
-    parts: list[str] = []
-    n = len(text)
-    while True:
-        while i < n and text[i] in " \t":
-            i += 1
-        if i < n and text[i] in "\"'":
-            end = _end_of_string(text, i)
-            raw = text[i + 1 : end - 1]
-            parts.append(raw if text[i] == "'" else _unescape(raw))
-            i = end
-        else:
-            m = _BARE_KEY.match(text, i)
-            if m is None:
-                return None, i
-            parts.append(m.group())
-            i = m.end()
-        while i < n and text[i] in " \t":
-            i += 1
-        if i < n and text[i] == ".":
-            i += 1
-            continue
-        return parts, i
-
-
-def _unescape(raw: str) -> str:
-    try:
-        value = tomllib.loads(f'k = "{raw}"')["k"]
-    except tomllib.TOMLDecodeError:
-        return raw
-    return str(value)
-
-
-def _locate(locations: Mapping[KeyPath, tuple[int, int]], path: KeyPath) -> tuple[int, int]:
-    """The location of ``path`` or of its longest located prefix; (1, 1) if none is."""
-    for k in range(len(path), 0, -1):
-        if path[:k] in locations:
-            return locations[path[:k]]
-    return (1, 1)
-
 
 # ---- validation ---------------------------------------------------------------------------
 
@@ -354,7 +109,7 @@ class _Checker:
         self.locations = locations
 
     def fail(self, path: KeyPath, message: str) -> MapError:
-        line, col = _locate(self.locations, path)
+        line, col = locate(self.locations, path)
         return MapError(f"{_describe(path)}: {message}", path=self.source, line=line, column=col)
 
     def table(
@@ -424,7 +179,7 @@ def parse_map(text: str, *, source: str = "<map>") -> MapSpec:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise _syntax_error(exc, source, text) from None
-    locations = _KeyLocator(text).locations
+    locations = KeyLocator(text).locations
     check = _Checker(source, locations)
     top = check.table(
         (),

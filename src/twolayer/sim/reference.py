@@ -1,4 +1,5 @@
-"""Plain-NumPy reference of every kernel in :mod:`twolayer.sim.kernels` (the test oracle).
+"""Plain-NumPy reference of every kernel in :mod:`twolayer.sim.kernels` and of the world's
+compiled disc test (:func:`disc_is_free`): the test oracles.
 
 Same functions, same arguments, same random-stream layout; written for clarity, not speed:
 the IR probes and the collision ring are evaluated as whole arrays, the faults go through
@@ -13,6 +14,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import NDArray
 
 from twolayer.sim.faults import apply_actuator_table, apply_sensor_table
 from twolayer.sim.kernels import (
@@ -47,6 +49,7 @@ from twolayer.sim.kernels import (
 from twolayer.sim.robot import IR_MAX, IR_NOISE_FLOOR, N_PROBES, N_RAYS, N_SENSORS, SPEED_MAX
 
 __all__ = [
+    "disc_is_free",
     "occupied_points",
     "ring_clear",
     "run_batch",
@@ -296,3 +299,20 @@ def run_batch(
     return sum(
         step_batch(grid, model, states, lefts[t], rights[t], rand, t) for t in range(lefts.shape[0])
     )
+
+
+def disc_is_free(
+    grid: NDArray[np.uint8], resolution: float, x: float, y: float, radius: float
+) -> bool:
+    """Plain-NumPy reference of `twolayer.sim.world._disc_is_free`: whether the disc of
+    ``radius`` [mm] around (x, y) [mm] touches no occupied cell of ``grid``."""
+    r = resolution
+    ix0, ix1 = math.floor((x - radius) / r), math.floor((x + radius) / r)
+    iy0, iy1 = math.floor((y - radius) / r), math.floor((y + radius) / r)
+    window = grid[iy0 : iy1 + 1, ix0 : ix1 + 1]
+    xs = np.arange(ix0, ix1 + 1) * r
+    ys = np.arange(iy0, iy1 + 1) * r
+    dx = np.maximum(np.maximum(xs - x, 0.0), x - (xs + r))
+    dy = np.maximum(np.maximum(ys - y, 0.0), y - (ys + r))
+    d2 = dy[:, None] ** 2 + dx[None, :] ** 2
+    return not bool(np.any((window != 0) & (d2 <= radius * radius)))

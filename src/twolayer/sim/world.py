@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -21,10 +21,8 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from twolayer.errors import InputError
+from twolayer.sim.mapspec import MapSpec
 from twolayer.sim.states import COMPASS_ANGLES, N_HEADINGS, position_indices
-
-if TYPE_CHECKING:
-    from twolayer.sim.maps import MapSpec
 
 __all__ = ["ROBOT_RADIUS_MM", "World"]
 
@@ -347,22 +345,6 @@ def _disc_is_free(
                 if dy2 + dx * dx <= r2:
                     return False
     return True
-
-
-def _disc_is_free_reference(
-    grid: NDArray[np.uint8], resolution: float, x: float, y: float, radius: float
-) -> bool:
-    """Plain-NumPy reference of `_disc_is_free` (the test oracle)."""
-    r = resolution
-    ix0, ix1 = math.floor((x - radius) / r), math.floor((x + radius) / r)
-    iy0, iy1 = math.floor((y - radius) / r), math.floor((y + radius) / r)
-    window = grid[iy0 : iy1 + 1, ix0 : ix1 + 1]
-    xs = np.arange(ix0, ix1 + 1) * r
-    ys = np.arange(iy0, iy1 + 1) * r
-    dx = np.maximum(np.maximum(xs - x, 0.0), x - (xs + r))
-    dy = np.maximum(np.maximum(ys - y, 0.0), y - (ys + r))
-    d2 = dy[:, None] ** 2 + dx[None, :] ** 2
-    return not bool(np.any((window != 0) & (d2 <= radius * radius)))
 
 
 def _wrap_py(theta: float) -> float:
