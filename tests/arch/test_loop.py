@@ -18,7 +18,7 @@ from twolayer.arch.tracker import TS_MOST_LIKELY, EventModel, reward_of
 from twolayer.pomdp import POMDP
 from twolayer.pomdp.solvers import make_solver
 from twolayer.rl import QConfig, QTables, choose, discretise
-from twolayer.rl.qlearning import q_trace_update
+from twolayer.rl.reference import q_trace_update
 from twolayer.sim import kernels, load_map
 from twolayer.sim.faults import Faults
 

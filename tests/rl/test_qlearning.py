@@ -149,7 +149,8 @@ def test_trace_update_without_decay_is_the_one_step_update() -> None:
 
 
 def test_compiled_trace_update_equals_the_numpy_reference() -> None:
-    from twolayer.rl.qlearning import q_trace_update, q_trace_update_nb
+    from twolayer.rl.qlearning import q_trace_update_nb
+    from twolayer.rl.reference import q_trace_update
 
     rng = np.random.default_rng(4)
     got = rng.normal(size=(12, 4))

@@ -13,7 +13,7 @@ from numba import njit
 
 from twolayer.errors import InputError
 
-__all__ = ["check_edges", "discretise", "discretise_nb", "n_rows"]
+__all__ = ["N_READINGS", "check_edges", "discretise_nb", "n_rows"]
 
 N_READINGS = 8
 """Readings per tick (the Khepera's 8 IR sensors)."""
@@ -54,18 +54,3 @@ def discretise_nb(readings: np.ndarray, edges: np.ndarray) -> int:
         row += level * scale
         scale *= base
     return row
-
-
-def discretise(readings: np.ndarray, edges: tuple[float, ...] | np.ndarray) -> np.ndarray | int:
-    """The row index of readings (8,) → int, or of a batch (K, 8) → (K,) int64 (NumPy).
-
-    The plain-NumPy reference of :func:`discretise_nb`.
-    """
-    e = check_edges(edges)
-    r = np.asarray(readings, dtype=float)
-    if r.shape[-1] != N_READINGS:
-        raise InputError(f"readings must have 8 values in the last axis, got shape {r.shape}")
-    levels = np.searchsorted(e, r, side="right")
-    weights = (len(e) + 1) ** np.arange(N_READINGS, dtype=np.int64)
-    rows = (levels.astype(np.int64) * weights).sum(axis=-1)
-    return int(rows) if r.ndim == 1 else rows

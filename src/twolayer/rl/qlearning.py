@@ -11,8 +11,8 @@ the module's task: the abstract state changed, so γ per tick makes fast transit
 more). Exploration is ε-greedy from one uniform draw u per choice: u < ε picks action
 ``⌊u/ε · n_actions⌋``, otherwise the greedy action (the lowest index among equal values).
 
-The compiled scalar kernels (``*_nb``) are what the controller loop calls; the NumPy
-functions of the same names without the suffix are their test oracle.
+The compiled scalar kernels (``*_nb``) are what the controller loop calls; their NumPy
+references (the names without the suffix) are in :mod:`twolayer.rl.reference`.
 """
 
 from __future__ import annotations
@@ -32,12 +32,9 @@ __all__ = [
     "N_MODULES",
     "QConfig",
     "QTables",
-    "choose",
     "choose_nb",
     "is_greedy_nb",
-    "q_trace_update",
     "q_trace_update_nb",
-    "q_update",
     "q_update_nb",
 ]
 
@@ -283,31 +280,6 @@ def q_update_nb(
     return delta
 
 
-def choose(row: np.ndarray, u: float, epsilon: float) -> int:
-    """NumPy reference of :func:`choose_nb`."""
-    row = np.asarray(row, dtype=float)
-    if u < epsilon:
-        return min(int(u / epsilon * row.size), row.size - 1)
-    return int(np.argmax(row))
-
-
-def q_update(
-    table: np.ndarray,
-    s: int,
-    a: int,
-    reward: float,
-    s_next: int,
-    alpha: float,
-    gamma: float,
-    terminal: bool,
-) -> float:
-    """NumPy reference of :func:`q_update_nb` (updates ``table`` in place)."""
-    target = reward if terminal else reward + gamma * float(np.max(table[s_next]))
-    delta = target - float(table[s, a])
-    table[s, a] += alpha * delta
-    return delta
-
-
 @njit(cache=True)
 def is_greedy_nb(row: np.ndarray, a: int) -> bool:
     """Whether action ``a`` has the largest value of the table row (n_actions,)."""
@@ -376,35 +348,4 @@ def q_trace_update_nb(
             tr_e[kept] = e
             kept += 1
     tr_n[0] = kept
-    return delta
-
-
-def q_trace_update(
-    table: np.ndarray,
-    s: int,
-    a: int,
-    reward: float,
-    s_next: int,
-    alpha: float,
-    gamma: float,
-    lam: float,
-    terminal: bool,
-    trace: list[list[float]],
-) -> float:
-    """NumPy reference of :func:`q_trace_update_nb`; ``trace`` is a list of [s, a, e] in
-    insertion order, updated in place."""
-    target = reward if terminal else reward + gamma * float(np.max(table[s_next]))
-    delta = target - float(table[s, a])
-    for entry in trace:
-        if entry[0] == s and entry[1] == a:
-            entry[2] = 1.0
-            break
-    else:
-        if len(trace) == TRACE_SIZE:
-            trace.pop(0)
-        trace.append([s, a, 1.0])
-    for entry in trace:
-        table[int(entry[0]), int(entry[1])] += alpha * delta * entry[2]
-        entry[2] *= gamma * lam
-    trace[:] = [] if terminal else [e for e in trace if e[2] >= TRACE_FLOOR]
     return delta
