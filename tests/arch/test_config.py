@@ -49,12 +49,14 @@ def test_an_unknown_knob_value_is_an_input_error_naming_the_field_and_the_choice
         make()
 
 
-def test_every_configuration_field_has_its_docstring_under_it() -> None:
+def test_every_field_of_the_configurations_and_models_has_its_docstring_under_it() -> None:
     import ast
     import inspect
 
     from twolayer.arch import config as module
+    from twolayer.arch import estimate, observation_table, tracker
     from twolayer.rl import qlearning
+    from twolayer.sim import faults, world
 
     for cls in (
         module.CoderConfig,
@@ -63,6 +65,12 @@ def test_every_configuration_field_has_its_docstring_under_it() -> None:
         module.ControllerConfig,
         qlearning.QConfig,
         qlearning.QTables,
+        estimate.EstimateConfig,
+        estimate.EstimatedModel,
+        tracker.EventModel,
+        observation_table.ParticleMap,
+        faults.Faults,
+        world.World,
     ):
         body = ast.parse(inspect.getsource(cls)).body[0]
         assert isinstance(body, ast.ClassDef)

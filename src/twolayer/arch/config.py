@@ -389,8 +389,3 @@ class ControllerConfig:
         object.__setattr__(self, "replan", replan)
         if int(self.max_ticks) != self.max_ticks or self.max_ticks < 1:
             raise InputError(f"ControllerConfig.max_ticks must be >= 1, got {self.max_ticks}")
-
-    @classmethod
-    def quick(cls) -> ControllerConfig:
-        """A cheaper configuration for smoke runs (shorter episodes)."""
-        return cls(max_ticks=2000)

@@ -78,28 +78,24 @@ def state_names(n_states: int) -> tuple[str, ...]:
 
 @dataclass(frozen=True)
 class EstimateConfig:
-    """Smoothing and the planning problem's rewards (see the module docstring).
-
-    Attributes:
-        transition_prior: λ, Dirichlet pseudo-counts per (a, s) row, spread over S successors.
-        dwell_prior: κ, pseudo-runs of the action's mean dwell time.
-        sensor_prior: β, Laplace pseudo-ticks per bit value.
-        goal_reward: reward for an event that enters the goal.
-        step_cost: cost of every event outside the goal.
-        discount: discount per event, in (0, 1).
-        goal: the goal state; None = the map's.
-        shaping: whether the planning rewards carry the MDP-value potential (module
-            docstring).
-    """
+    """Smoothing and the planning problem's rewards (see the module docstring)."""
 
     transition_prior: float = 0.5
+    """λ, Dirichlet pseudo-counts per (a, s) row, spread over S successors [events]."""
     dwell_prior: float = 1.0
+    """κ, pseudo-runs of the action's mean dwell time [runs]."""
     sensor_prior: float = 1.0
+    """β, Laplace pseudo-ticks per bit value [ticks]."""
     goal_reward: float = 10.0
+    """Reward for an event that enters the goal [reward units]."""
     step_cost: float = 1.0
+    """Cost of every event outside the goal [reward units]."""
     discount: float = 0.95
+    """Discount per event, in (0, 1)."""
     goal: int | None = None
+    """The goal state; None = the map's."""
     shaping: bool = True
+    """Whether the planning rewards carry the MDP-value potential (module docstring)."""
 
     def __post_init__(self) -> None:
         for name in ("transition_prior", "dwell_prior", "sensor_prior"):
@@ -111,30 +107,27 @@ class EstimateConfig:
 
 @dataclass(frozen=True, eq=False)
 class EstimatedModel:
-    """The estimated event model and the planning POMDP built from it.
-
-    Attributes:
-        pomdp: the planning POMDP (T, O, R, discount, start of the module docstring).
-        event_T: (A, S, S) the estimated event transitions *without* the absorbing goal:
-            what the tracker uses (the robot does move on from the goal's cell when it
-            overshoots, and the tracker must be able to follow it).
-        dwell: (A, S) mean ticks per event.
-        sensor_p: (4, S) P(bit_i = 1 | s).
-        goal: the goal state.
-        counts: (A, S, S) raw transition counts (zeros when loaded from a bare ``.POMDP``).
-        coder: ``{"pairs": ((i, j), ...), "combine": str, "threshold": float}`` of the data.
-        raw: the other raw totals saved in ``dwell.npz`` (``ticks``, ``runs``, ``bit_ones``,
-            ``bit_ticks``), by name.
-    """
+    """The estimated event model and the planning POMDP built from it."""
 
     pomdp: POMDP
+    """The planning POMDP (T, O, R, discount, start of the module docstring)."""
     event_T: NDArray[np.float64]
+    """(A, S, S) the estimated event transitions *without* the absorbing goal: what the tracker
+    uses (the robot does move on from the goal's cell when it overshoots, and the tracker must
+    be able to follow it)."""
     dwell: NDArray[np.float64]
+    """(A, S) mean ticks per event."""
     sensor_p: NDArray[np.float64]
+    """(4, S) P(bit_i = 1 | s)."""
     goal: int
+    """The goal state."""
     counts: NDArray[np.int64]
+    """(A, S, S) raw transition counts (zeros when loaded from a bare ``.POMDP``)."""
     coder: dict[str, Any]
+    """``{"pairs": ((i, j), ...), "combine": str, "threshold": float}`` of the data."""
     raw: dict[str, NDArray[Any]]
+    """The other raw totals saved in ``dwell.npz`` (``ticks``, ``runs``, ``bit_ones``,
+    ``bit_ticks``), by name."""
 
     @property
     def n_states(self) -> int:

@@ -66,6 +66,7 @@ from twolayer.arch.tracker import (
     observe_nb,
     sparse_events,
     tracker_arrays,
+    tracker_state,
     tracker_step_nb,
 )
 from twolayer.errors import InputError
@@ -694,7 +695,7 @@ def _tracker_arrays(
         prune=float(tracker.prune),
         belief=belief,
         scratch=np.empty(belief.shape[0]),
-        ts=np.array([-1.0, 0.0, 0.0, 0.0]),
+        ts=tracker_state(),
         events=events,
         oracle=tracker.kind == TrackerKind.ORACLE,
     )

@@ -38,29 +38,25 @@ Q_LEVELS = 255
 
 @dataclass(frozen=True, eq=False)
 class ParticleMap:
-    """What the particle tracker knows of a map and a coder.
-
-    Attributes:
-        table: (H, NY, NX, 4) uint8, 255 · P(bit_i = 1) (rounded) at the pose bin (heading
-            bin h, y bin j, x bin i) for the pseudo-sensors in bit order, under the
-            simulator's IR noise (0/1 without noise). Heading bin h covers
-            ``[−π + h·2π/H, −π + (h + 1)·2π/H)``; x/y bins are ``resolution_mm`` wide from 0.
-        resolution_mm: the x/y bin width [mm].
-        free_xy: (M, 2) centres [mm] of the x/y bins whose pose is collision-free, sorted
-            by position (cell) index.
-        position_start: (P + 1,) ``free_xy[position_start[p]:position_start[p + 1]]`` are
-            those in position p.
-        field: the simulator's clearance field of the map (uint8, see
-            :func:`twolayer.sim.kernels.clearance_field`).
-        model: the simulator's packed model (noise off, no faults) for ``state_of``.
-    """
+    """What the particle tracker knows of a map and a coder."""
 
     table: np.ndarray
+    """(H, NY, NX, 4) uint8, 255 · P(bit_i = 1) (rounded) at the pose bin (heading bin h, y bin
+    j, x bin i) for the pseudo-sensors in bit order, under the simulator's IR noise (0/1 without
+    noise). Heading bin h covers ``[−π + h·2π/H, −π + (h + 1)·2π/H)``; x/y bins are
+    ``resolution_mm`` wide from 0."""
     resolution_mm: float
+    """The x/y bin width [mm]."""
     free_xy: np.ndarray
+    """(M, 2) centres [mm] of the x/y bins whose pose is collision-free, sorted by position
+    (cell) index."""
     position_start: np.ndarray
+    """(P + 1,) ``free_xy[position_start[p]:position_start[p + 1]]`` are those in position p."""
     field: np.ndarray
+    """The simulator's clearance field of the map (uint8, see
+    :func:`twolayer.sim.kernels.clearance_field`)."""
     model: np.ndarray
+    """The simulator's packed model (noise off, no faults) for ``state_of``."""
 
     @property
     def n_headings(self) -> int:

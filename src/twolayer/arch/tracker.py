@@ -53,6 +53,7 @@ __all__ = [
     "reward_of",
     "sparse_events",
     "tracker_arrays",
+    "tracker_state",
     "tracker_step_nb",
 ]
 
@@ -61,6 +62,13 @@ _ROW_TOL = 1e-6
 # layout of the tracker's float64 scratch state ``ts`` (4,)
 TS_LAST_OBS, TS_EVENTS, TS_MOST_LIKELY = 0, 1, 2
 TS_SIZE = 4
+
+
+def tracker_state() -> np.ndarray:
+    """A fresh ``ts`` (TS_SIZE,): no observation used yet (−1), no events, most likely 0."""
+    ts = np.zeros(TS_SIZE)
+    ts[TS_LAST_OBS] = -1.0
+    return ts
 
 
 def expected_next(T: np.ndarray, a: int, m: int) -> int:
@@ -87,31 +95,27 @@ def _likelihoods(sensor_p: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class EventModel:
-    """The event model the tracker uses (a value: frozen; arrays read-only).
-
-    Attributes:
-        T: (A, S, S) [action, state, next state] event transitions; rows sum to 1.
-        dwell: (A, S) mean ticks in state s under action a before the state changes (≥ 1).
-        sensor_p: (4, S) ``P(bit_i = 1 | s)`` for pseudo-sensor i (0 left, 1 front, 2 right,
-            3 back).
-        goal: the goal state.
-        joint: optional (16, S) ``P(o | s)`` for the joint observation (columns sum to 1),
-            e.g. estimated from the 16 observation counts per state; when given it is the
-            likelihood instead of the product of the per-sensor ``sensor_p``.
-        hazard: derived, (A, S): ``min(1, 1 / dwell)``, the per-tick event probability.
-        likelihood: derived, (16, S): the observation likelihood ``P(o | s)`` (``joint``, or
-            the product of the per-sensor probabilities).
-        expected: derived, (A, S) int64: :func:`expected_next` of every (a, s).
-    """
+    """The event model the tracker uses (a value: frozen; arrays read-only)."""
 
     T: np.ndarray
+    """(A, S, S) [action, state, next state] event transitions; rows sum to 1."""
     dwell: np.ndarray
+    """(A, S) mean ticks in state s under action a before the state changes (≥ 1)."""
     sensor_p: np.ndarray
+    """(4, S) ``P(bit_i = 1 | s)`` for pseudo-sensor i (0 left, 1 front, 2 right, 3 back)."""
     goal: int
+    """The goal state."""
     joint: np.ndarray | None = field(default=None, repr=False)
+    """Optional (16, S) ``P(o | s)`` for the joint observation (columns sum to 1), e.g.
+    estimated from the 16 observation counts per state; when given it is the likelihood instead
+    of the product of the per-sensor ``sensor_p``."""
     hazard: np.ndarray = field(init=False, repr=False)
+    """Derived, (A, S): ``min(1, 1 / dwell)``, the per-tick event probability."""
     likelihood: np.ndarray = field(init=False, repr=False)
+    """Derived, (16, S): the observation likelihood ``P(o | s)`` (``joint``, or the product of
+    the per-sensor probabilities)."""
     expected: np.ndarray = field(init=False, repr=False)
+    """Derived, (A, S) int64: :func:`expected_next` of every (a, s)."""
 
     def __post_init__(self) -> None:
         T = np.ascontiguousarray(self.T, dtype=np.float64)
@@ -384,7 +388,7 @@ class Tracker:
         self._sparse = sparse_events(model.T)
         self._belief = np.full(n, 1.0 / n)
         self._scratch = np.empty(n)
-        self._ts = np.array([-1.0, 0.0, 0.0, 0.0])
+        self._ts = tracker_state()
 
     @property
     def belief(self) -> np.ndarray:
@@ -408,7 +412,7 @@ class Tracker:
         if b.shape != (n,) or not np.all(np.isfinite(b)) or np.any(b < 0) or b.sum() <= 0:
             raise InputError(f"a belief must be {n} non-negative numbers with a positive sum")
         self._belief[:] = b / b.sum()
-        self._ts[:] = (-1.0, 0.0, 0.0, 0.0)
+        self._ts[:] = tracker_state()
         if readings is not None:
             o = int(encode(np.asarray(readings, dtype=float).reshape(8), self.coder))
             observe_nb(self._belief, self._likelihood, o, self._ts)

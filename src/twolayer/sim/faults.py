@@ -60,26 +60,23 @@ class ImpairmentMode(enum.StrEnum):
 
 @dataclass(frozen=True)
 class Faults:
-    """The faults of one simulated robot (the default: none).
-
-    Attributes:
-        impairment: sensor impairment f in [0, 0.5] [-], applied to all 8 sensors.
-        impairment_mode: how f acts (see :class:`ImpairmentMode`).
-        dead: indices (0..7) of sensors that always read 0.
-        stuck: (sensor, value) pairs: the sensor always reads ``value`` (0..1023).
-        noise_std: (sensor, std) pairs: extra zero-mean Gaussian noise of ``std`` raw units.
-        actuator_delta: δ of the intermittent failure per wheel, (left, right), integers
-            in 0..10 [speed units]; 0 means that wheel never fails.
-        actuator_probability: probability per tick that a wheel with δ > 0 fails, in [0, 1].
-    """
+    """The faults of one simulated robot (the default: none)."""
 
     impairment: float = 0.0
+    """Sensor impairment f in [0, 0.5] [-], applied to all 8 sensors."""
     impairment_mode: ImpairmentMode = ImpairmentMode.SCALE
+    """How f acts (see :class:`ImpairmentMode`)."""
     dead: tuple[int, ...] = ()
+    """Indices (0..7) of sensors that always read 0."""
     stuck: tuple[tuple[int, float], ...] = ()
+    """(sensor, value) pairs: the sensor always reads ``value`` (0..1023)."""
     noise_std: tuple[tuple[int, float], ...] = ()
+    """(sensor, std) pairs: extra zero-mean Gaussian noise of ``std`` raw units."""
     actuator_delta: tuple[int, int] = (0, 0)
+    """δ of the intermittent failure per wheel, (left, right), integers in 0..10 [speed units];
+    0 means that wheel never fails."""
     actuator_probability: float = 0.5
+    """Probability per tick that a wheel with δ > 0 fails, in [0, 1]."""
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.impairment <= MAX_IMPAIRMENT:

@@ -39,36 +39,37 @@ class World:
     """An arena's occupancy grid and its state grid.
 
     A value: frozen, with read-only arrays; compared by identity (it holds arrays).
-
-    Attributes:
-        grid: occupancy, ``uint8`` (1 = occupied), C-contiguous, read-only, shape ``(ny, nx)``.
-        resolution_mm: side of one grid cell [mm].
-        width_mm, height_mm: arena size [mm]; the grid covers it (``nx = ceil(width / r)``).
-        x0_mm, y0_mm: south-west corner of the state grid [mm].
-        cell_mm: side of one state cell (position) [mm].
-        rows, cols: shape of the state grid (row 0 is the northernmost).
-        goal_state: the goal's state index, ``0 ≤ goal_state < n_states``.
-        name: the map's name.
-        map: the map this world was built from (None when built by hand).
-        clearance_mm: derived, shape ``(ny, nx)`` float64: distance [mm] from each grid cell's
-            centre to the centre of the nearest occupied cell, the grid being surrounded by a
-            ring of occupied cells (a Euclidean distance transform; a quick filter for
-            `is_free` and the free space of `reachable_positions`).
     """
 
     grid: NDArray[np.uint8]
+    """Occupancy, ``uint8`` (1 = occupied), C-contiguous, read-only, shape ``(ny, nx)``."""
     resolution_mm: float
+    """Side of one grid cell [mm]."""
     width_mm: float
+    """Arena width [mm]; the grid covers it (``nx = ceil(width / r)``)."""
     height_mm: float
+    """Arena height [mm] (``ny = ceil(height / r)``)."""
     x0_mm: float
+    """x of the state grid's south-west corner [mm]."""
     y0_mm: float
+    """y of the state grid's south-west corner [mm]."""
     cell_mm: float
+    """Side of one state cell (position) [mm]."""
     rows: int
+    """Rows of the state grid (row 0 is the northernmost)."""
     cols: int
+    """Columns of the state grid (column 0 is the westernmost)."""
     goal_state: int
+    """The goal's state index, ``0 ≤ goal_state < n_states``."""
     name: str = ""
+    """The map's name."""
     map: MapSpec | None = field(default=None, repr=False)
+    """The map this world was built from (None when built by hand)."""
     clearance_mm: NDArray[np.float64] = field(init=False, repr=False)
+    """Derived, shape ``(ny, nx)`` float64: distance [mm] from each grid cell's centre to the
+    centre of the nearest occupied cell, the grid being surrounded by a ring of occupied cells
+    (a Euclidean distance transform; a quick filter for `is_free` and the free space of
+    `reachable_positions`)."""
 
     def __post_init__(self) -> None:
         grid = np.asarray(self.grid)
