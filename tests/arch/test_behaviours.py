@@ -67,7 +67,7 @@ def test_compiled_behaviours_equal_the_python_ones() -> None:
 
 
 def test_quarter_turn_schedule_rotates_a_quarter_turn_nominally() -> None:
-    # a spin at ±t turns t / 50 rad per tick (DESIGN.md §3)
+    # a spin at ±t turns t / 50 rad per tick (docs/simulator.md, Motors)
     for t in (4, 7, 10):
         config = HandCodedConfig(turn_speed=t, quarter_turns=True)
         full, last = config.turn_schedule

@@ -192,3 +192,18 @@ def test_step_cost_and_trace_decay_survive_a_save_load_round_trip(tmp_path) -> N
     back = QTables.load(tmp_path / "q.npz")
     assert back.config.step_cost == 0.02
     assert back.config.trace_decay == 0.7
+
+
+def test_the_compiled_greedy_test_equals_the_numpy_reference() -> None:
+    from twolayer.rl.qlearning import is_greedy_nb
+    from twolayer.rl.reference import is_greedy
+
+    rng = np.random.default_rng(3)
+    seen = set()
+    for _ in range(500):
+        row = rng.integers(0, 3, 5).astype(float)  # ties are common
+        a = int(rng.integers(5))
+        got = is_greedy_nb(row, a)
+        assert got == is_greedy(row, a)
+        seen.add(got)
+    assert seen == {True, False}

@@ -1,4 +1,4 @@
-"""Motors and kinematics of the simulated Khepera (DESIGN.md §3): noise-free geometry by hand,
+"""Motors and kinematics of the simulated Khepera (docs/simulator.md): noise-free geometry by hand,
 noise factors within their stated ranges, clipping and the acceleration limit."""
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
 """Counts → the smoothed event model, the planning POMDP, and their files.
 
-The event model (DESIGN.md §2) is estimated from a :class:`~twolayer.arch.collect.RunData`:
+The event model (docs/architecture-2layer.md, Belief tracker and reward) is estimated from a
+:class:`~twolayer.arch.collect.RunData`:
 
 * ``T[a, s, s']`` — where a run of action ``a`` from ``s`` ended: ``s' ≠ s`` when the state
   changed, ``s' = s`` when it timed out. Smoothed with a symmetric Dirichlet prior of total

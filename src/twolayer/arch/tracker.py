@@ -1,8 +1,8 @@
 """The belief tracker of the POMDP layer and the reward it gives the active behaviour.
 
-The planner's model is an *event* model (DESIGN.md §2): ``T[a, s, s']`` is the distribution
-of the next abstract state when the state changes while behaviour a runs (s' = s for runs
-that time out), ``dwell[a, s]`` the mean ticks until it does, and ``sensor_p[i, s] =
+The planner's model is an *event* model (docs/architecture-2layer.md): ``T[a, s, s']`` is the
+distribution of the next abstract state when the state changes while behaviour a runs (s' = s
+for runs that time out), ``dwell[a, s]`` the mean ticks until it does, and ``sensor_p[i, s] =
 P(bit_i = 1 | s)`` the per-pseudo-sensor observation model. The tracker runs per tick.
 
 Prediction (eq. 1 of Pyeatt & Howe made per tick, with the hazard h = 1/dwell):

@@ -4,7 +4,7 @@ also the vectorised forms for use from Python.
 * :func:`discretise`: :func:`twolayer.rl.discretise.discretise_nb` (8 IR readings → a table
   row), for one reading vector or a batch;
 * :func:`choose`: :func:`twolayer.rl.qlearning.choose_nb` (the ε-greedy choice from one
-  uniform draw);
+  uniform draw); :func:`is_greedy`: :func:`twolayer.rl.qlearning.is_greedy_nb`;
 * :func:`q_update`: :func:`twolayer.rl.qlearning.q_update_nb` (one Q-learning update);
 * :func:`q_trace_update`: :func:`twolayer.rl.qlearning.q_trace_update_nb` (one Q(λ) update
   with a replacing trace, here a list of [s, a, e]).
@@ -18,7 +18,7 @@ from twolayer.errors import InputError
 from twolayer.rl.discretise import N_READINGS, check_edges
 from twolayer.rl.qlearning import TRACE_FLOOR, TRACE_SIZE
 
-__all__ = ["choose", "discretise", "q_trace_update", "q_update"]
+__all__ = ["choose", "discretise", "is_greedy", "q_trace_update", "q_update"]
 
 
 def discretise(readings: np.ndarray, edges: tuple[float, ...] | np.ndarray) -> np.ndarray | int:
@@ -42,6 +42,12 @@ def choose(row: np.ndarray, u: float, epsilon: float) -> int:
     if u < epsilon:
         return min(int(u / epsilon * row.size), row.size - 1)
     return int(np.argmax(row))
+
+
+def is_greedy(row: np.ndarray, a: int) -> bool:
+    """NumPy reference of :func:`twolayer.rl.qlearning.is_greedy_nb`."""
+    row = np.asarray(row, dtype=float)
+    return bool(row[a] >= row.max())
 
 
 def q_update(
