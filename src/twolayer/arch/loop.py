@@ -55,14 +55,8 @@ from twolayer.arch.config import (
     TrackerConfig,
     TrackerKind,
 )
-from twolayer.arch.particles import (
-    PARAM_SIZE,
-    init_particles,
-    n_bins,
-    pack_params,
-    particle_map,
-    pf_step_nb,
-)
+from twolayer.arch.observation_table import particle_map
+from twolayer.arch.particles import PARAM_SIZE, init_particles, n_bins, pack_params, pf_step_nb
 from twolayer.arch.streams import BLOCK, Streams, start_sim
 from twolayer.arch.tracker import (
     TS_MOST_LIKELY,
@@ -72,6 +66,7 @@ from twolayer.arch.tracker import (
     observe_nb,
     sparse_events,
     tracker_arrays,
+    tracker_state,
     tracker_step_nb,
 )
 from twolayer.errors import InputError
@@ -700,7 +695,7 @@ def _tracker_arrays(
         prune=float(tracker.prune),
         belief=belief,
         scratch=np.empty(belief.shape[0]),
-        ts=np.array([-1.0, 0.0, 0.0, 0.0]),
+        ts=tracker_state(),
         events=events,
         oracle=tracker.kind == TrackerKind.ORACLE,
     )

@@ -1,8 +1,8 @@
 """The belief tracker of the POMDP layer and the reward it gives the active behaviour.
 
-The planner's model is an *event* model (DESIGN.md §2): ``T[a, s, s']`` is the distribution
-of the next abstract state when the state changes while behaviour a runs (s' = s for runs
-that time out), ``dwell[a, s]`` the mean ticks until it does, and ``sensor_p[i, s] =
+The planner's model is an *event* model (docs/architecture-2layer.md): ``T[a, s, s']`` is the
+distribution of the next abstract state when the state changes while behaviour a runs (s' = s
+for runs that time out), ``dwell[a, s]`` the mean ticks until it does, and ``sensor_p[i, s] =
 P(bit_i = 1 | s)`` the per-pseudo-sensor observation model. The tracker runs per tick.
 
 Prediction (eq. 1 of Pyeatt & Howe made per tick, with the hazard h = 1/dwell):
@@ -26,8 +26,8 @@ state ``argmax_{s' ≠ m} T[a, m, s']`` (:func:`expected_next`), −1 otherwise;
 tick.
 
 :func:`tracker_step_nb` is the compiled tick that the controller loop calls, on the arrays of
-an :class:`EventModel`; :func:`tracker_step` is its NumPy reference; :class:`Tracker` wraps
-the compiled one for use from Python.
+an :class:`EventModel`; :func:`twolayer.arch.reference.tracker_step` is its NumPy reference;
+:class:`Tracker` wraps the compiled one for use from Python.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from twolayer.arch.coder import encode
+from twolayer.arch.coder import N_OBSERVATIONS, N_PSEUDO, encode
 from twolayer.arch.config import CoderConfig, TrackerConfig
 from twolayer.errors import InputError
 
@@ -53,17 +53,22 @@ __all__ = [
     "reward_of",
     "sparse_events",
     "tracker_arrays",
-    "tracker_step",
+    "tracker_state",
     "tracker_step_nb",
 ]
 
-N_PSEUDO = 4
-N_OBS = 16
 _ROW_TOL = 1e-6
 
 # layout of the tracker's float64 scratch state ``ts`` (4,)
 TS_LAST_OBS, TS_EVENTS, TS_MOST_LIKELY = 0, 1, 2
 TS_SIZE = 4
+
+
+def tracker_state() -> np.ndarray:
+    """A fresh ``ts`` (TS_SIZE,): no observation used yet (−1), no events, most likely 0."""
+    ts = np.zeros(TS_SIZE)
+    ts[TS_LAST_OBS] = -1.0
+    return ts
 
 
 def expected_next(T: np.ndarray, a: int, m: int) -> int:
@@ -81,7 +86,7 @@ def expected_next(T: np.ndarray, a: int, m: int) -> int:
 
 def _likelihoods(sensor_p: np.ndarray) -> np.ndarray:
     """(16, S): ``L[o, s] = Π_i p_i(s)^bit_i(o) · (1 − p_i(s))^(1 − bit_i(o))``."""
-    obs = np.arange(N_OBS)
+    obs = np.arange(N_OBSERVATIONS)
     bit = (obs[:, None] >> np.arange(N_PSEUDO)[None, :]) & 1  # (16, 4)
     p = sensor_p[None, :, :]  # (1, 4, S)
     per = np.where(bit[:, :, None] == 1, p, 1.0 - p)
@@ -90,31 +95,27 @@ def _likelihoods(sensor_p: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class EventModel:
-    """The event model the tracker uses (a value: frozen; arrays read-only).
-
-    Attributes:
-        T: (A, S, S) [action, state, next state] event transitions; rows sum to 1.
-        dwell: (A, S) mean ticks in state s under action a before the state changes (≥ 1).
-        sensor_p: (4, S) ``P(bit_i = 1 | s)`` for pseudo-sensor i (0 left, 1 front, 2 right,
-            3 back).
-        goal: the goal state.
-        joint: optional (16, S) ``P(o | s)`` for the joint observation (columns sum to 1),
-            e.g. estimated from the 16 observation counts per state; when given it is the
-            likelihood instead of the product of the per-sensor ``sensor_p``.
-        hazard: derived, (A, S): ``min(1, 1 / dwell)``, the per-tick event probability.
-        likelihood: derived, (16, S): the observation likelihood ``P(o | s)`` (``joint``, or
-            the product of the per-sensor probabilities).
-        expected: derived, (A, S) int64: :func:`expected_next` of every (a, s).
-    """
+    """The event model the tracker uses (a value: frozen; arrays read-only)."""
 
     T: np.ndarray
+    """(A, S, S) [action, state, next state] event transitions; rows sum to 1."""
     dwell: np.ndarray
+    """(A, S) mean ticks in state s under action a before the state changes (≥ 1)."""
     sensor_p: np.ndarray
+    """(4, S) ``P(bit_i = 1 | s)`` for pseudo-sensor i (0 left, 1 front, 2 right, 3 back)."""
     goal: int
+    """The goal state."""
     joint: np.ndarray | None = field(default=None, repr=False)
+    """Optional (16, S) ``P(o | s)`` for the joint observation (columns sum to 1), e.g.
+    estimated from the 16 observation counts per state; when given it is the likelihood instead
+    of the product of the per-sensor ``sensor_p``."""
     hazard: np.ndarray = field(init=False, repr=False)
+    """Derived, (A, S): ``min(1, 1 / dwell)``, the per-tick event probability."""
     likelihood: np.ndarray = field(init=False, repr=False)
+    """Derived, (16, S): the observation likelihood ``P(o | s)`` (``joint``, or the product of
+    the per-sensor probabilities)."""
     expected: np.ndarray = field(init=False, repr=False)
+    """Derived, (A, S) int64: :func:`expected_next` of every (a, s)."""
 
     def __post_init__(self) -> None:
         T = np.ascontiguousarray(self.T, dtype=np.float64)
@@ -149,9 +150,9 @@ class EventModel:
         joint = None
         if self.joint is not None:
             joint = np.ascontiguousarray(self.joint, dtype=np.float64)
-            if joint.shape != (N_OBS, n_s):
+            if joint.shape != (N_OBSERVATIONS, n_s):
                 raise InputError(
-                    f"EventModel.joint must have shape {(N_OBS, n_s)}, got {joint.shape}"
+                    f"EventModel.joint must have shape {(N_OBSERVATIONS, n_s)}, got {joint.shape}"
                 )
             col = joint.sum(axis=0)
             if not np.all(np.isfinite(joint)) or np.any(joint < 0):
@@ -197,7 +198,8 @@ def tracker_arrays(model: EventModel, config: TrackerConfig) -> tuple[np.ndarray
     ``min(1, 1 / max(1, dwell_scale · dwell))`` and the likelihood mixed with ``obs_mix`` and
     raised to ``obs_weight``."""
     hazard = np.minimum(1.0, 1.0 / np.maximum(config.dwell_scale * model.dwell, 1.0))
-    lik = ((1.0 - config.obs_mix) * model.likelihood + config.obs_mix / N_OBS) ** config.obs_weight
+    mixed = (1.0 - config.obs_mix) * model.likelihood + config.obs_mix / N_OBSERVATIONS
+    lik = mixed**config.obs_weight
     return np.ascontiguousarray(hazard), np.ascontiguousarray(lik)
 
 
@@ -352,39 +354,6 @@ def tracker_step_nb(
     return 1 if new == expected[a, old] else -1
 
 
-def tracker_step(
-    belief: np.ndarray,
-    model: EventModel,
-    a: int,
-    o: int,
-    config: TrackerConfig,
-    ts: np.ndarray,
-    hazard: np.ndarray | None = None,
-) -> tuple[np.ndarray, int]:
-    """NumPy reference of :func:`tracker_step_nb`: returns (new belief, reward); updates ``ts``.
-    ``hazard`` (A, S) replaces the configuration's per-tick hazard when given (the loop
-    passes 0 while a behaviour runs on past its state change)."""
-    b = np.asarray(belief, dtype=float)
-    own, likelihood = tracker_arrays(model, config)
-    hazard = own if hazard is None else hazard
-    h = hazard[a]
-    flow = h * b
-    moving = np.where(b > config.prune, flow, 0.0)
-    pred = b - moving + moving @ model.T[a]
-    pred = pred / pred.sum()
-    ts[TS_EVENTS] += flow.sum()
-    code = config.rule_code
-    if code == 0 or o != int(ts[TS_LAST_OBS]) or (code == 2 and ts[TS_EVENTS] >= config.event_mass):
-        post = pred * likelihood[o]
-        pred = post / post.sum() if post.sum() > 0 else likelihood[o] / likelihood[o].sum()
-        ts[TS_LAST_OBS] = o
-        ts[TS_EVENTS] = 0.0
-    old = int(ts[TS_MOST_LIKELY])
-    new = int(np.argmax(pred))
-    ts[TS_MOST_LIKELY] = new
-    return pred, reward_of(model.expected, a, old, new)
-
-
 class TrackerStep(NamedTuple):
     """The tracker after one tick."""
 
@@ -419,7 +388,7 @@ class Tracker:
         self._sparse = sparse_events(model.T)
         self._belief = np.full(n, 1.0 / n)
         self._scratch = np.empty(n)
-        self._ts = np.array([-1.0, 0.0, 0.0, 0.0])
+        self._ts = tracker_state()
 
     @property
     def belief(self) -> np.ndarray:
@@ -443,7 +412,7 @@ class Tracker:
         if b.shape != (n,) or not np.all(np.isfinite(b)) or np.any(b < 0) or b.sum() <= 0:
             raise InputError(f"a belief must be {n} non-negative numbers with a positive sum")
         self._belief[:] = b / b.sum()
-        self._ts[:] = (-1.0, 0.0, 0.0, 0.0)
+        self._ts[:] = tracker_state()
         if readings is not None:
             o = int(encode(np.asarray(readings, dtype=float).reshape(8), self.coder))
             observe_nb(self._belief, self._likelihood, o, self._ts)
@@ -479,6 +448,6 @@ class Tracker:
 
 
 def _check_obs(o: int) -> int:
-    if not 0 <= int(o) < N_OBS:
+    if not 0 <= int(o) < N_OBSERVATIONS:
         raise InputError(f"observation {o} is not in 0..15")
     return int(o)
