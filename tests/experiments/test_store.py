@@ -98,3 +98,21 @@ def test_a_file_that_is_not_a_result_database_is_refused(tmp_path: Path) -> None
         open_store(other, CONF)
     with pytest.raises(InputError, match="no result database"):
         open_store(tmp_path / "missing.sqlite")
+
+
+def test_each_profile_has_its_own_configuration_hash() -> None:
+    from twolayer.arch.pipeline import PipelineConfig
+    from twolayer.experiments.profiles import get_profile
+    from twolayer.experiments.reproduce import configuration
+
+    paper = get_profile("paper").pipeline("default", 3, quick=False)
+    expected = PipelineConfig.paper("default", 3)
+    assert paper.seed == 3 and paper.collect.seed == 3 and paper.collect.workers == 1
+    assert paper.controller == expected.controller and paper.plan == expected.plan
+    hashes = {
+        configuration(name, "default", quick)["hash"]
+        for name in ("default", "paper")
+        for quick in (False, True)
+    }
+    assert len(hashes) == 4
+    assert configuration("paper", "default", True) == configuration("paper", "default", True)

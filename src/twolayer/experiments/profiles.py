@@ -2,11 +2,11 @@
 
 A profile is a pair of :class:`~twolayer.arch.pipeline.PipelineConfig` factories
 ``(map, seed) -> PipelineConfig``, one for the full budget and one for ``--quick``, and the
-trial budget of each. ``default`` is the package's current system
-(:meth:`PipelineConfig.default` / :meth:`PipelineConfig.quick`). A new profile is one
-:func:`register_profile` call; ``twolayer reproduce --profile NAME`` selects it, and the
-profile's name and the hash of its whole configuration go into the result database, so a
-database written with another profile or configuration is refused.
+trial budget of each. ``default`` (the package's best measured system) and ``paper`` (the
+system as published) are those of :func:`twolayer.arch.pipeline.profile_config`. A new
+profile is one :func:`register_profile` call; ``twolayer reproduce --profile NAME`` selects
+it, and the profile's name and the hash of its whole configuration go into the result
+database, so a database written with another profile or configuration is refused.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from twolayer.arch.pipeline import PipelineConfig
+from twolayer.arch.pipeline import PipelineConfig, profile_config
 from twolayer.errors import InputError
 from twolayer.experiments.trial import TrialConfig
 
@@ -77,13 +77,21 @@ def get_profile(name: str) -> Profile:
         ) from None
 
 
-register_profile(
-    Profile(
-        "default",
-        full=lambda map, seed: PipelineConfig.default(map=map, seed=seed),
-        quick=lambda map, seed: PipelineConfig.quick(map=map, seed=seed),
-        description="the package's current system (PipelineConfig.default)",
+def _pipeline_profile(name: str, description: str) -> Profile:
+    """The profile of :func:`twolayer.arch.pipeline.profile_config`'s ``name``."""
+    return Profile(
+        name,
+        full=lambda map, seed: profile_config(name, map, seed),
+        quick=lambda map, seed: profile_config(name, map, seed, quick=True),
+        description=description,
     )
+
+
+register_profile(
+    _pipeline_profile("default", "the package's best measured system (PipelineConfig.default)")
+)
+register_profile(
+    _pipeline_profile("paper", "the system as Pyeatt & Howe publish it (PipelineConfig.paper)")
 )
 
 register_profile(
