@@ -91,10 +91,6 @@ register_profile(
     _pipeline_profile("default", "the package's best measured system (PipelineConfig.default)")
 )
 register_profile(
-    _pipeline_profile("paper", "the system as Pyeatt & Howe publish it (PipelineConfig.paper)")
-)
-
-register_profile(
     Profile(
         "paper",
         full=lambda map, seed: PipelineConfig.paper(map=map, seed=seed),
