@@ -19,6 +19,7 @@ METRICS = {
         "success_rate": 63 / 64,
         "avg_steps": 812.25,
         "localisation_accuracy": 0.8125,
+        "reward_accuracy": 0.75,
     },
     "hand": {
         "failures": 4,
@@ -26,6 +27,7 @@ METRICS = {
         "success_rate": 62 / 64,
         "avg_steps": 1034.5,
         "localisation_accuracy": 0.79,
+        "reward_accuracy": 0.8,
     },
     "map": "default",
     "seed": 3,
@@ -42,6 +44,7 @@ def test_table_shows_both_controllers_side_by_side() -> None:
     assert rows["successes"] == ["63", "62"]
     assert rows["average steps to goal"] == ["812.2", "1034.5"]
     assert rows["localisation accuracy"] == ["0.812", "0.790"]
+    assert rows["rewards right"] == ["0.750", "0.800"]
     assert lines[-1] == "map default, seed 3, solver incprune in 41.2 s"
 
 

@@ -18,6 +18,8 @@ class _Episode:
     ticks: int
     reached_goal: bool
     hits: int
+    rewarded: int = 0
+    rewarded_right: int = 0
 
 
 @dataclass
@@ -73,7 +75,7 @@ def test_metrics_of_hand_made_outcomes() -> None:
     outcomes = [
         StartOutcome(0, pose, 1, 0, True, 200, 180),
         StartOutcome(1, pose, 2, 1, True, 5400, 2000),
-        StartOutcome(2, pose, 4, 4, False, 20000, 0),
+        StartOutcome(2, pose, 4, 4, False, 20000, 0, 30, 12),
         StartOutcome(3, pose, 1, 0, True, 0, 0),
     ]
     m = TrialMetrics.of(outcomes)
@@ -81,6 +83,7 @@ def test_metrics_of_hand_made_outcomes() -> None:
     assert m.avg_steps == pytest.approx(25600 / 4)
     assert m.success_rate == 0.75
     assert m.localisation_accuracy == pytest.approx(2180 / 25600)
+    assert (m.rewards, m.reward_accuracy) == (30, pytest.approx(12 / 30))
     assert set(m.as_dict()) == {
         "failures",
         "successes",
@@ -88,6 +91,8 @@ def test_metrics_of_hand_made_outcomes() -> None:
         "avg_steps",
         "success_rate",
         "localisation_accuracy",
+        "reward_accuracy",
+        "rewards",
     }
 
 

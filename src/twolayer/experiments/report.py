@@ -59,6 +59,8 @@ def format_table(metrics: dict[str, Any]) -> str:
     width = max(len(label) for label, _, _ in _ROWS)
     lines = [f"{'':{width}}  {'RL':>10}  {'hand-coded':>10}"]
     for label, key, fmt in _ROWS:
+        if key not in metrics["rl"] or key not in metrics["hand"]:
+            continue  # a metrics.json of an earlier version
         rl, hand = metrics["rl"][key], metrics["hand"][key]
         lines.append(f"{label:{width}}  {fmt.format(rl):>10}  {fmt.format(hand):>10}")
     solve = metrics.get("solve_seconds")
