@@ -19,6 +19,7 @@ METRICS = {
         "success_rate": 63 / 64,
         "avg_steps": 812.25,
         "localisation_accuracy": 0.8125,
+        "reward_accuracy": 0.75,
     },
     "hand": {
         "failures": 4,
@@ -26,6 +27,7 @@ METRICS = {
         "success_rate": 62 / 64,
         "avg_steps": 1034.5,
         "localisation_accuracy": 0.79,
+        "reward_accuracy": 0.5,
     },
     "map": "default",
     "seed": 3,

@@ -18,6 +18,8 @@ class _Episode:
     ticks: int
     reached_goal: bool
     hits: int
+    rewarded: int = 0
+    rewarded_right: int = 0
 
 
 @dataclass
@@ -71,8 +73,8 @@ def test_failed_attempts_restart_at_the_same_pose_up_to_the_cap(world) -> None:
 def test_metrics_of_hand_made_outcomes() -> None:
     pose = (0.0, 0.0, 0.0)
     outcomes = [
-        StartOutcome(0, pose, 1, 0, True, 200, 180),
-        StartOutcome(1, pose, 2, 1, True, 5400, 2000),
+        StartOutcome(0, pose, 1, 0, True, 200, 180, 10, 7),
+        StartOutcome(1, pose, 2, 1, True, 5400, 2000, 30, 13),
         StartOutcome(2, pose, 4, 4, False, 20000, 0),
         StartOutcome(3, pose, 1, 0, True, 0, 0),
     ]
@@ -88,7 +90,10 @@ def test_metrics_of_hand_made_outcomes() -> None:
         "avg_steps",
         "success_rate",
         "localisation_accuracy",
+        "reward_accuracy",
+        "rewards",
     }
+    assert m.rewards == 40 and m.reward_accuracy == pytest.approx(20 / 40)
 
 
 def test_start_poses_lie_in_their_state_and_depend_only_on_the_seed(world) -> None:
