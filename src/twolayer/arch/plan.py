@@ -57,7 +57,9 @@ so the policy does not depend on the machine's speed. On the default (shaped) mo
 ε = 0.5, 2 epochs take about 0.5 s and 3 about 7 s; both policies reach the goal from all 64
 starts, while 5 epochs (56 s) reach it from about half (the ε-pruning errors add up), and
 without shaping no setting that finishes within a minute reaches more than about 20
-(docs/pipeline.md). The time limit is only a safety net."""
+(docs/pipeline.md). The time limit is only a safety net, wide enough (600 s of wall time) that a
+busy machine never meets it before the epochs end: at 50 s a run of ten seeds on two loaded
+cores stopped when one solve had not finished its first epoch."""
 
 
 @dataclass(frozen=True)
@@ -73,7 +75,7 @@ class PlanConfig:
 
     solver: str = "incprune"
     epsilon: float | None = None
-    time_limit: float | None = 50.0
+    time_limit: float | None = 600.0
     options: tuple[tuple[str, Any], ...] = ()
 
     def __post_init__(self) -> None:
