@@ -2,7 +2,8 @@
 
 ``sim`` and ``pomdp`` import nothing else of the package; ``rl`` only ``sim``; ``arch`` joins
 ``sim``, ``pomdp`` and ``rl``; ``experiments`` uses ``arch`` (and what it builds on); ``cli``
-sits on top. ``twolayer.errors`` is a leaf (it imports nothing) that every layer may use.
+sits on top. ``twolayer.errors`` is a leaf (it imports nothing) that every layer may use;
+``twolayer.outdir`` (output folders and files) uses only it and serves ``arch`` and above.
 """
 
 from __future__ import annotations
@@ -16,12 +17,13 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "twolayer"
 
 ALLOWED: dict[str, set[str]] = {
     "errors": set(),
+    "outdir": {"errors"},
     "sim": {"errors"},
     "pomdp": {"errors"},
     "rl": {"errors", "sim"},
-    "arch": {"errors", "sim", "pomdp", "rl"},
-    "experiments": {"errors", "sim", "pomdp", "rl", "arch"},
-    "cli": {"errors", "sim", "pomdp", "rl", "arch", "experiments", "__init__"},
+    "arch": {"errors", "outdir", "sim", "pomdp", "rl"},
+    "experiments": {"errors", "outdir", "sim", "pomdp", "rl", "arch"},
+    "cli": {"errors", "outdir", "sim", "pomdp", "rl", "arch", "experiments", "__init__"},
 }
 
 

@@ -1,8 +1,12 @@
-"""The one exception family that the CLI turns into a one-line message and exit code 2."""
+"""The one exception family that the CLI turns into a one-line message and exit code 2, and
+:func:`read_npz`, which turns every way an ``.npz`` archive can be unreadable into it."""
 
 from __future__ import annotations
 
-__all__ = ["InputError"]
+from pathlib import Path
+from typing import Any
+
+__all__ = ["InputError", "read_npz"]
 
 
 class InputError(ValueError):
@@ -36,3 +40,46 @@ class InputError(ValueError):
                     where += f":{self.column}"
             where += ": "
         return where + self.message
+
+
+def read_npz(path: str | Path, what: str, keys: tuple[str, ...] = ()) -> dict[str, Any]:
+    """Every array of the ``.npz`` archive ``path``, read into memory, pickles refused.
+
+    Args:
+        path: the archive.
+        what: what the archive should be, for the messages (e.g. ``"a Q-table archive"``).
+        keys: arrays it must hold.
+
+    Raises:
+        FileNotFoundError: there is no such file.
+        InputError: the file is not a readable ``.npz`` archive (junk, truncated, corrupt,
+            or holding pickled objects, which are never loaded) or lacks one of ``keys``;
+            the message names the file.
+    """
+    import zipfile
+    import zlib
+
+    import numpy as np
+
+    p = Path(path)
+    single = False
+    try:
+        loaded = np.load(p, allow_pickle=False)
+        if isinstance(loaded, np.lib.npyio.NpzFile):
+            with loaded as archive:
+                arrays = {k: archive[k] for k in archive.files}
+        else:
+            single = True
+    except (FileNotFoundError, IsADirectoryError, PermissionError):
+        raise
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error):
+        raise InputError(
+            f"not {what}: not a readable .npz archive (truncated, corrupt, or not one at all)",
+            path=str(p),
+        ) from None
+    if single:
+        raise InputError(f"not {what}: a single .npy array, not an .npz archive", path=str(p))
+    missing = [k for k in keys if k not in arrays]
+    if missing:
+        raise InputError(f"not {what}: it has no array {missing[0]!r}", path=str(p))
+    return arrays

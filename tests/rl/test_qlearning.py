@@ -90,7 +90,7 @@ def test_tables_survive_a_save_load_round_trip(tmp_path) -> None:
 def test_loading_a_file_that_is_not_a_table_archive_names_the_file(tmp_path) -> None:
     bad = tmp_path / "bad.npz"
     np.savez(bad, x=np.zeros(3))
-    with pytest.raises(InputError, match=r"bad\.npz.*missing key"):
+    with pytest.raises(InputError, match=r"bad\.npz.*has no array 'actions'"):
         QTables.load(bad)
     with pytest.raises(InputError, match="no such"):
         QTables.load(tmp_path / "absent.npz")

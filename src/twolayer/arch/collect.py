@@ -25,9 +25,11 @@ What is kept (a :class:`RunData`):
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
-import tempfile
-from collections.abc import Iterator, Sequence
+import signal
+import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,7 +37,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from twolayer.errors import InputError
+from twolayer.errors import InputError, read_npz
+from twolayer.outdir import atomic_output
 from twolayer.sim import World
 from twolayer.sim.faults import Faults
 
@@ -46,6 +49,7 @@ __all__ = [
     "CollectConfig",
     "RunData",
     "atomic_output",
+    "available_cores",
     "collect",
     "load_runs",
     "save_runs",
@@ -59,29 +63,6 @@ STAGE_KEY = 0
 """The collection's stream is ``SeedSequence(seed, spawn_key=(STAGE_KEY,))``."""
 
 
-@contextlib.contextmanager
-def atomic_output(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary path next to ``path``; on success rename it to ``path``.
-
-    An interrupted stage leaves the previous file (or none) rather than half a file. The
-    temporary file keeps ``path``'s suffix, so that writers that choose a format by suffix
-    (``.gz``, ``.npz``) still do.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-
-
 @dataclass(frozen=True)
 class CollectConfig:
     """How the data are collected.
@@ -89,7 +70,8 @@ class CollectConfig:
     Attributes:
         trials: runs per (state, action) pair (the paper: 10).
         timeout: ticks after which a run that has not changed the state stops [ticks].
-        workers: worker processes (1 = in this process; -1 = one per core).
+        workers: worker processes (1 = in this process; -1 = one per core); never more
+            than the cores (:func:`available_cores`), a larger number is capped.
         seed: the root seed of every run's stream.
         states: the start states to collect from (None = all); a run's stream depends on
             its (trial, state, action) only, so a subset gives the same runs as the full set.
@@ -171,6 +153,25 @@ class RunData:
         np.add.at(ticks, (self.action, self.start), self.ticks)
         np.add.at(runs, (self.action, self.start), 1)
         return ticks, runs
+
+
+def available_cores() -> int:
+    """The cores this process may use (its CPU affinity and cgroup quota, via joblib)."""
+    from joblib import cpu_count
+
+    return max(1, int(cpu_count()))
+
+
+def _die_with_parent(parent: int) -> None:
+    """A worker's initializer: the kernel kills the worker when its parent dies (Linux's
+    ``PR_SET_PDEATHSIG``), so that a SIGKILL of the parent leaves no worker (and, once the
+    workers are gone, no resource tracker) behind."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            pr_set_pdeathsig = 1
+            ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
+    if os.getppid() != parent:  # the parent died before the line above
+        os._exit(1)
 
 
 def _runs_of_state(
@@ -262,7 +263,13 @@ def collect(
             results.append(fn(*args, **kwargs))
             bar.update(per_state)
     else:
-        runner = Parallel(n_jobs=config.workers, return_as="generator")
+        from joblib.parallel import LokyBackend
+
+        workers = available_cores() if config.workers == -1 else config.workers
+        backend = LokyBackend(initializer=_die_with_parent, initargs=(os.getpid(),))
+        runner = Parallel(
+            n_jobs=min(workers, available_cores()), backend=backend, return_as="generator"
+        )
         for res in runner(jobs):
             results.append(res)
             bar.update(per_state)
@@ -312,21 +319,25 @@ def load_runs(path: str | Path) -> RunData:
         InputError: the file is not such an archive (the message names the file).
     """
     path = Path(path)
+    keys = ("action", "start", "end", "ticks", "timed_out", "bit_ones", "bit_ticks")
+    meta = ("n_states", "timeout", "trials", "seed", "map")
+    z = read_npz(path, "a collection archive", keys + meta)
     try:
-        with np.load(path, allow_pickle=False) as z:
-            return RunData(
-                action=z["action"].astype(np.int64),
-                start=z["start"].astype(np.int64),
-                end=z["end"].astype(np.int64),
-                ticks=z["ticks"].astype(np.int64),
-                timed_out=z["timed_out"].astype(bool),
-                bit_ones=z["bit_ones"].astype(np.int64),
-                bit_ticks=z["bit_ticks"].astype(np.int64),
-                n_states=int(z["n_states"]),
-                timeout=int(z["timeout"]),
-                meta={"trials": int(z["trials"]), "seed": int(z["seed"]), "map": str(z["map"])},
-            )
-    except FileNotFoundError:
-        raise
-    except (KeyError, ValueError, OSError) as exc:
-        raise InputError(f"not a collection archive: {exc}", path=str(path)) from None
+        return RunData(
+            action=z["action"].astype(np.int64),
+            start=z["start"].astype(np.int64),
+            end=z["end"].astype(np.int64),
+            ticks=z["ticks"].astype(np.int64),
+            timed_out=z["timed_out"].astype(bool),
+            bit_ones=z["bit_ones"].astype(np.int64),
+            bit_ticks=z["bit_ticks"].astype(np.int64),
+            n_states=int(z["n_states"]),
+            timeout=int(z["timeout"]),
+            meta={"trials": int(z["trials"]), "seed": int(z["seed"]), "map": str(z["map"])},
+        )
+    except InputError as exc:
+        raise InputError(exc.message, path=str(path)) from None
+    except (TypeError, ValueError):
+        raise InputError(
+            "not a collection archive: arrays of the wrong type", path=str(path)
+        ) from None

@@ -50,7 +50,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from twolayer.arch.collect import N_ACTIONS, N_SENSORS, RunData, atomic_output
-from twolayer.errors import InputError
+from twolayer.errors import InputError, read_npz
 from twolayer.pomdp import POMDP
 from twolayer.pomdp.io import read_pomdp, write_pomdp
 
@@ -295,23 +295,25 @@ def load_model(folder: str | Path) -> EstimatedModel:
     folder = Path(folder)
     pomdp_path, dwell_path = folder / "model.POMDP", folder / "dwell.npz"
     pomdp = read_pomdp(pomdp_path).to_dense()
+    keys = ("dwell", "sensor_p", "goal", "counts", "pairs", "combine", "threshold")
+    raw_keys = ("ticks", "runs", "bit_ones", "bit_ticks")
+    z = read_npz(dwell_path, "a dwell-time archive", keys + raw_keys)
     try:
-        with np.load(dwell_path, allow_pickle=False) as z:
-            dwell = np.asarray(z["dwell"], dtype=np.float64)
-            sensor_p = np.asarray(z["sensor_p"], dtype=np.float64)
-            goal = int(z["goal"])
-            counts = np.asarray(z["counts"], dtype=np.int64)
-            event_T = np.asarray(z["T"], dtype=np.float64) if "T" in z else None
-            coder = {
-                "pairs": tuple(tuple(int(i) for i in p) for p in z["pairs"]),
-                "combine": str(z["combine"]),
-                "threshold": float(z["threshold"]),
-            }
-            raw = {k: np.asarray(z[k]) for k in ("ticks", "runs", "bit_ones", "bit_ticks")}
-    except FileNotFoundError:
-        raise
-    except (KeyError, ValueError, OSError) as exc:
-        raise InputError(f"not a dwell-time archive: {exc}", path=str(dwell_path)) from None
+        dwell = np.asarray(z["dwell"], dtype=np.float64)
+        sensor_p = np.asarray(z["sensor_p"], dtype=np.float64)
+        goal = int(z["goal"])
+        counts = np.asarray(z["counts"], dtype=np.int64)
+        event_T = np.asarray(z["T"], dtype=np.float64) if "T" in z else None
+        coder = {
+            "pairs": tuple(tuple(int(i) for i in p) for p in z["pairs"]),
+            "combine": str(z["combine"]),
+            "threshold": float(z["threshold"]),
+        }
+        raw = {k: np.asarray(z[k]) for k in raw_keys}
+    except (TypeError, ValueError):
+        raise InputError(
+            "not a dwell-time archive: arrays of the wrong type", path=str(dwell_path)
+        ) from None
     n_a, n_s = pomdp.n_actions, pomdp.n_states
     expected = {"dwell": (n_a, n_s), "sensor_p": (N_SENSORS, n_s)}
     for name, arr in (("dwell", dwell), ("sensor_p", sensor_p)):

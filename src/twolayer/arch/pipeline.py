@@ -29,11 +29,22 @@ worker processes, whose results do not depend on their number.
 
 Faults (sensor impairment, actuator failure) are applied in the evaluation (and its report)
 only: the model, the policy and the Q-tables are those of the intact robot, as in the paper.
+
+Records. After its files, each stage writes its entry in ``stages.json``: the map, the seed,
+the whole configuration, and the SHA-256 of every file it read and wrote
+(:func:`record_stage`). Before a stage reads a file that an earlier stage recorded, and that
+still has the recorded content, :func:`check_inputs` refuses it when it was made for another
+map or seed, or from other inputs than the ones now in the folder (a ``policy.alpha`` solved
+from an older ``model.POMDP``). A file the records do not know (a user's own) is read as it
+is. One process writes a folder at a time: the command line holds
+:func:`twolayer.outdir.lock_folder` on it.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -43,13 +54,14 @@ from typing import Any
 import numpy as np
 
 from twolayer.arch.behaviours import hand_prior_tables
-from twolayer.arch.collect import CollectConfig, atomic_output, collect, save_runs
+from twolayer.arch.collect import CollectConfig, collect, save_runs
 from twolayer.arch.config import CoderConfig, ControllerConfig, TrackerKind
 from twolayer.arch.estimate import EstimateConfig, EstimatedModel, estimate, load_model, save_model
 from twolayer.arch.loop import EpisodeResult, run_episode
 from twolayer.arch.plan import PlanConfig, PlanResult, load_policy, plan, save_plan
 from twolayer.arch.tracker import EventModel
 from twolayer.errors import InputError
+from twolayer.outdir import atomic_output
 from twolayer.pomdp import AlphaVectorPolicy
 from twolayer.rl.qlearning import QConfig, QTables
 from twolayer.sim import World, load_map
@@ -67,12 +79,14 @@ __all__ = [
     "PipelineConfig",
     "StartOutcome",
     "TrainConfig",
+    "check_inputs",
     "collect_stage",
     "controller_config",
     "load_inputs",
     "load_qtables",
     "plan_stage",
     "profile_config",
+    "record_stage",
     "run_starts",
     "train_stage",
 ]
@@ -87,6 +101,7 @@ FILES = {
     "metrics": "metrics.json",
     "trajectories": "trajectories.png",
     "gif": "episode.gif",
+    "record": "stages.json",
 }
 """The output folder's files by role."""
 
@@ -381,6 +396,75 @@ def controller_config(base: ControllerConfig, coder: dict[str, Any]) -> Controll
     return dataclasses.replace(base, coder=c)
 
 
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _read_records(out: Path) -> dict[str, Any]:
+    path = out / FILES["record"]
+    if not path.is_file():
+        return {}
+    try:
+        records = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise InputError(
+            "not a stage record (delete it to read the folder's files as your own)",
+            path=str(path),
+        ) from None
+    if not isinstance(records, dict):
+        raise InputError("not a stage record", path=str(path))
+    return records
+
+
+def record_stage(
+    out: Path, stage: str, config: PipelineConfig, inputs: tuple[str, ...], outputs: tuple[str, ...]
+) -> None:
+    """Enter ``stage`` in ``out/stages.json``: map, seed, configuration and the digests of
+    the files (names in ``out``) it read and wrote."""
+    out = Path(out)
+    records = _read_records(out)
+    records[stage] = {
+        "map": config.map,
+        "seed": config.seed,
+        "inputs": {n: _digest(out / n) for n in inputs if (out / n).is_file()},
+        "outputs": {n: _digest(out / n) for n in outputs},
+        "config": dataclasses.asdict(config),
+    }
+    with atomic_output(out / FILES["record"]) as tmp:
+        tmp.write_text(json.dumps(records, indent=1, default=str) + "\n")
+
+
+def check_inputs(out: Path, config: PipelineConfig, names: tuple[str, ...]) -> None:
+    """Refuse the files ``names`` of ``out`` that an earlier stage made for another map or
+    seed than ``config``'s, or from inputs that have changed since (see the module doc).
+
+    Raises:
+        InputError: naming the file, the stage that made it and what differs.
+    """
+    out = Path(out)
+    records = _read_records(out)
+    if not records:
+        return
+    digests = {n: _digest(out / n) for n in names if (out / n).is_file()}
+    for name, digest in digests.items():
+        for stage, rec in records.items():
+            if not isinstance(rec, dict) or rec.get("outputs", {}).get(name) != digest:
+                continue
+            where = f"{out / name} was made by 'twolayer {stage}'"
+            if rec.get("map") != config.map or rec.get("seed") != config.seed:
+                raise InputError(
+                    f"{where} for map {rec.get('map')!r}, seed {rec.get('seed')}; this stage "
+                    f"runs map {config.map!r}, seed {config.seed}: run the earlier stages "
+                    "again with these options, or use another output folder"
+                )
+            for source, used in rec.get("inputs", {}).items():
+                if source in digests and digests[source] != used:
+                    raise InputError(
+                        f"{where} from another {source} than the one now in {out}: "
+                        f"run 'twolayer {stage}' again"
+                    )
+
+
 def _world(config: PipelineConfig) -> World:
     return load_map(config.map)
 
@@ -397,19 +481,30 @@ def collect_stage(
     save_runs(data, out / FILES["runs"])
     model = estimate(data, world.goal_state, config.estimate, coder=ctl.coder)
     save_model(model, out)
+    record_stage(out, "collect", config, (), (FILES["runs"], FILES["model"], FILES["dwell"]))
     return model
+
+
+_MODEL_FILES = (FILES["model"], FILES["dwell"])
 
 
 def plan_stage(out: Path, config: PipelineConfig) -> PlanResult:
     """Solve ``model.POMDP``: ``policy.alpha`` and ``plan.json``."""
-    model = load_model(Path(out))
+    out = Path(out)
+    check_inputs(out, config, _MODEL_FILES)
+    model = load_model(out)
     result = plan(model.pomdp, config.plan)
     save_plan(result, out)
+    record_stage(out, "plan", config, _MODEL_FILES, (FILES["policy"], FILES["plan"]))
     return result
 
 
-def load_qtables(out: Path) -> QTables:
-    """``qtables.npz`` of ``out``."""
+def load_qtables(out: Path, config: PipelineConfig | None = None) -> QTables:
+    """``qtables.npz`` of ``out`` (with ``config``: refused when made for another one, see
+    :func:`check_inputs`)."""
+    out = Path(out)
+    if config is not None:
+        check_inputs(out, config, (*_MODEL_FILES, FILES["policy"], FILES["qtables"]))
     return QTables.load(out / FILES["qtables"])
 
 
@@ -417,7 +512,10 @@ def load_inputs(
     out: Path, config: PipelineConfig
 ) -> tuple[EstimatedModel, AlphaVectorPolicy, ControllerConfig]:
     """The model, the policy and the controller configuration (with the model's coder)
-    that the stages after planning read from ``out``."""
+    that the stages after planning read from ``out`` (refused when made for another
+    configuration, see :func:`check_inputs`)."""
+    out = Path(out)
+    check_inputs(out, config, (*_MODEL_FILES, FILES["policy"]))
     model = load_model(out)
     policy = load_policy(out, model.n_states)
     return model, policy, controller_config(config.controller, model.coder)
@@ -462,4 +560,5 @@ def train_stage(
     path = out / FILES["qtables"]
     with atomic_output(path) as tmp:
         tables.save(tmp)
+    record_stage(out, "train", config, (*_MODEL_FILES, FILES["policy"]), (FILES["qtables"],))
     return tables

@@ -7,7 +7,7 @@ import argparse
 import math
 from collections.abc import Callable
 
-__all__ = ["at_least", "number", "positive_number", "whole"]
+__all__ = ["at_least", "number", "positive_number", "seed", "whole"]
 
 
 def whole(text: str) -> int:
@@ -47,4 +47,12 @@ def positive_number(text: str) -> float:
     value = number(text)
     if not value > 0.0:
         raise argparse.ArgumentTypeError(f"expected a number > 0, got {value}")
+    return value
+
+
+def seed(text: str) -> int:
+    """A random seed: a whole number >= 0 (what :class:`numpy.random.SeedSequence` takes)."""
+    value = whole(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a seed >= 0, got {value}")
     return value

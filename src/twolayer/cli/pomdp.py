@@ -23,7 +23,7 @@ import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from twolayer.cli._args import at_least, positive_number
+from twolayer.cli._args import at_least, positive_number, seed
 from twolayer.errors import InputError
 
 if TYPE_CHECKING:
@@ -335,7 +335,7 @@ def register(groups: argparse._SubParsersAction) -> None:
     p.add_argument("file", metavar="FILE")
     p.add_argument("policy", metavar="POLICY", help=".alpha, .policy or .npz policy")
     p.add_argument("--runs", type=_positive_int, default=1000, help="runs (default 1000)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=seed, default=0, help="random seed (default 0)")
     p.add_argument(
         "--steps",
         type=_positive_int,

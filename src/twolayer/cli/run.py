@@ -16,8 +16,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from twolayer.cli._args import at_least, number, whole
+from twolayer.cli._args import at_least, number, seed, whole
 from twolayer.errors import InputError
+from twolayer.outdir import check_folder, lock_folder
 
 __all__ = ["register"]
 
@@ -36,7 +37,7 @@ def _workers(text: str) -> int:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--map", default="default", help="preset name or map file (default: default)")
-    p.add_argument("--seed", type=int, default=0, help="root seed of every stage (default: 0)")
+    p.add_argument("--seed", type=seed, default=0, help="root seed of every stage (default: 0)")
     p.add_argument(
         "-o",
         "--out",
@@ -119,6 +120,7 @@ def _given(args: argparse.Namespace, name: str) -> Any:
 
 def config_from_args(args: argparse.Namespace) -> Any:
     """The :class:`~twolayer.arch.pipeline.PipelineConfig` of the command line."""
+    from twolayer.arch.collect import available_cores
     from twolayer.arch.config import CoderConfig
     from twolayer.arch.pipeline import PipelineConfig
     from twolayer.arch.plan import PlanConfig
@@ -126,6 +128,11 @@ def config_from_args(args: argparse.Namespace) -> Any:
 
     preset = PipelineConfig.quick if args.quick else PipelineConfig.default
     cfg = preset(map=args.map, seed=args.seed)
+    workers = _given(args, "workers")
+    cores = available_cores()
+    if workers is not None and workers > cores:
+        _log(f"twolayer: --workers {workers} is more than the {cores} cores here: using {cores}")
+        args.workers = cores
     collect = cfg.collect
     for name in ("trials", "timeout", "workers"):
         if _given(args, name) is not None:
@@ -184,6 +191,7 @@ def _need(out: Path, *names: str) -> None:
 def _run(args: argparse.Namespace) -> int:
     from twolayer.experiments.report import format_table, run_pipeline
 
+    check_folder(args.out)
     cfg = config_from_args(args)
     metrics = run_pipeline(args.out, cfg, progress=not args.no_progress, log=_log)
     print(format_table(metrics))
@@ -191,10 +199,22 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _collect(args: argparse.Namespace) -> int:
+def _locked(stage: Any) -> Any:
+    """``stage(args)`` as the one writer of ``args.out`` (checked before any work)."""
+
+    def run(args: argparse.Namespace) -> int:
+        check_folder(args.out)
+        cfg = config_from_args(args)
+        with lock_folder(args.out):
+            return int(stage(args, cfg))
+
+    return run
+
+
+@_locked
+def _collect(args: argparse.Namespace, cfg: Any) -> int:
     from twolayer.arch.pipeline import collect_stage
 
-    cfg = config_from_args(args)
     model = collect_stage(args.out, cfg, progress=not args.no_progress)
     print(
         f"{model.n_states}-state model from {cfg.collect.trials} trials: "
@@ -203,10 +223,10 @@ def _collect(args: argparse.Namespace) -> int:
     return 0
 
 
-def _plan(args: argparse.Namespace) -> int:
+@_locked
+def _plan(args: argparse.Namespace, cfg: Any) -> int:
     from twolayer.arch.pipeline import plan_stage
 
-    cfg = config_from_args(args)
     _need(args.out, "model.POMDP", "dwell.npz")
     s = plan_stage(args.out, cfg).summary()
     bound = "n/a" if s["error_bound"] is None else f"{s['error_bound']:.4g}"
@@ -218,21 +238,21 @@ def _plan(args: argparse.Namespace) -> int:
     return 0
 
 
-def _train(args: argparse.Namespace) -> int:
+@_locked
+def _train(args: argparse.Namespace, cfg: Any) -> int:
     from twolayer.arch.pipeline import train_stage
 
-    cfg = config_from_args(args)
     _need(args.out, "model.POMDP", "dwell.npz", "policy.alpha")
     train_stage(args.out, cfg, progress=not args.no_progress)
     print(f"training passes {cfg.train.passes}: {args.out / 'qtables.npz'}")
     return 0
 
 
-def _evaluate(args: argparse.Namespace) -> int:
+@_locked
+def _evaluate(args: argparse.Namespace, cfg: Any) -> int:
     from twolayer.experiments.report import format_table, report_stage
     from twolayer.experiments.trial import evaluate_stage
 
-    cfg = config_from_args(args)
     _need(args.out, "model.POMDP", "dwell.npz", "policy.alpha", "qtables.npz")
     metrics = evaluate_stage(args.out, cfg, progress=not args.no_progress)
     if not args.no_figures:

@@ -16,14 +16,29 @@ from typing import Any
 
 import numpy as np
 
-from twolayer.cli._args import at_least
+from twolayer.cli._args import at_least, seed
 from twolayer.errors import InputError
+from twolayer.outdir import check_file, check_folder
 
 __all__ = ["register"]
 
 
 _speed = at_least(-10, 10)
 _count = at_least(0)
+_FIGURES = (".png", ".svg")
+
+
+def _figure_path(text: str, default_name: str) -> Path:
+    """Where a figure given as ``-o TEXT`` goes: ``TEXT/default_name`` for a folder,
+    ``TEXT.png`` without a suffix; checked before any work."""
+    path = Path(text)
+    if path.is_dir():
+        path = path / default_name
+    elif not path.suffix:
+        path = path.with_suffix(".png")
+    if path.suffix.lower() not in _FIGURES:
+        raise InputError(f"{path}: cannot draw a {path.suffix} file; name a .png or .svg file")
+    return check_file(path)
 
 
 def register(groups: argparse._SubParsersAction) -> None:
@@ -50,7 +65,7 @@ def register(groups: argparse._SubParsersAction) -> None:
         help="start pose in mm, mm, rad (default: the centre of the first free cell, facing N)",
     )
     drive.add_argument("--no-noise", action="store_true", help="switch motor and IR noise off")
-    drive.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    drive.add_argument("--seed", type=seed, default=0, help="random seed (default 0)")
     drive.add_argument("--json", action="store_true", help="print one JSON object")
     drive.set_defaults(func=_drive)
 
@@ -67,7 +82,7 @@ def register(groups: argparse._SubParsersAction) -> None:
     demo.add_argument("--map", default="default", help="preset name or .toml file")
     demo.add_argument("--ticks", type=_count, default=1500, help="episode length (1500)")
     demo.add_argument("--start-state", type=int, default=0, help="start state (0)")
-    demo.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    demo.add_argument("--seed", type=seed, default=0, help="random seed (0)")
     demo.set_defaults(func=_demo)
 
 
@@ -78,8 +93,9 @@ def _show(args: argparse.Namespace) -> int:
     from twolayer.sim import load_map
     from twolayer.sim.render import save_map_png
 
+    path = _figure_path(args.output, "map.png")
     world = load_map(args.map)
-    path = save_map_png(world, args.output, show_states=not args.no_states)
+    path = save_map_png(world, path, show_states=not args.no_states)
     print(f"{path}: {world.name}, {world.n_states} states, goal {world.goal_state}")
     return 0
 
@@ -144,13 +160,14 @@ def _ir_curve(args: argparse.Namespace) -> int:
 
     if not -90.0 < args.angle < 90.0:
         raise InputError(f"--angle must be strictly between -90 and 90 degrees, got {args.angle}")
+    figure = _figure_path(args.output, "ir-curve.png") if args.output else None
     distances = np.arange(0, 81, dtype=np.float64)
     readings = [ir_reading_at_wall(float(d), math.radians(args.angle)) for d in distances]
     rows = [
         {"distance_mm": float(d), "reading": float(r)}
         for d, r in zip(distances, readings, strict=True)
     ]
-    if args.output:
+    if figure is not None:
         from matplotlib.figure import Figure
 
         fig = Figure(figsize=(6, 4), dpi=120)
@@ -160,8 +177,8 @@ def _ir_curve(args: argparse.Namespace) -> int:
         ax.set_ylabel("reading (noise-free)")
         ax.set_title(f"Khepera IR sensor facing a wall at {args.angle:g}°")
         ax.grid(alpha=0.3)
-        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(args.output)
+        figure.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(figure)
     if args.json:
         print(json.dumps(rows))
     else:
@@ -189,6 +206,7 @@ def _demo(args: argparse.Namespace) -> int:
     from twolayer.sim import Simulator, load_map
     from twolayer.sim.render import save_gif, save_map_png
 
+    out = check_folder(args.output)
     world = load_map(args.map)
     if not 0 <= args.start_state < world.n_states:
         raise InputError(f"--start-state {args.start_state} is not in 0..{world.n_states - 1}")
@@ -196,7 +214,6 @@ def _demo(args: argparse.Namespace) -> int:
     start = world.sample_pose(args.start_state, rng)
     sim = Simulator(world, rng=rng)
     sim.reset(start)
-    out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     poses = [np.array(start)]
     readings = [np.array(sim.readings(), dtype=np.float64)]

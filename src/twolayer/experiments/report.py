@@ -18,7 +18,6 @@ from typing import Any
 
 import numpy as np
 
-from twolayer.arch.collect import atomic_output
 from twolayer.arch.loop import EpisodeResult
 from twolayer.arch.pipeline import (
     FILES,
@@ -29,9 +28,11 @@ from twolayer.arch.pipeline import (
     load_inputs,
     load_qtables,
     plan_stage,
+    record_stage,
     train_stage,
 )
 from twolayer.experiments.trial import evaluate_stage
+from twolayer.outdir import atomic_output, lock_folder
 from twolayer.sim import World, load_map
 from twolayer.sim.faults import Faults
 
@@ -168,7 +169,8 @@ def report_stage(out: Path, config: PipelineConfig, *, world: World | None = Non
     out = Path(out)
     world = world if world is not None else load_map(config.map)
     model, policy, ctl = load_inputs(out, config)
-    controller = Controller(model.event_model(), policy, "rl", load_qtables(out).copy(), ctl)
+    tables = load_qtables(out, config).copy()
+    controller = Controller(model.event_model(), policy, "rl", tables, ctl)
     episodes = record_episodes(
         world,
         controller,
@@ -177,10 +179,13 @@ def report_stage(out: Path, config: PipelineConfig, *, world: World | None = Non
         faults=config.evaluate.faults,
         max_ticks=config.evaluate.max_ticks,
     )
-    return [
+    paths = [
         save_trajectories(world, episodes, out / FILES["trajectories"]),
         save_episode_gif(world, episodes[0], out / FILES["gif"], frames=config.evaluate.gif_frames),
     ]
+    inputs = tuple(FILES[k] for k in ("model", "dwell", "policy", "qtables"))
+    record_stage(out, "report", config, inputs, (FILES["trajectories"], FILES["gif"]))
+    return paths
 
 
 def run_pipeline(
@@ -190,11 +195,21 @@ def run_pipeline(
     progress: bool = False,
     log: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
-    """Every stage in order into ``out`` (collect, plan, train, evaluate, report); returns
-    the metrics written to ``metrics.json``."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    """Every stage in order into ``out`` (collect, plan, train, evaluate, report), as the
+    folder's one writer (:func:`twolayer.outdir.lock_folder`, which also removes the
+    temporary files a killed run left there); returns the metrics written to
+    ``metrics.json``."""
+    with lock_folder(out) as folder:
+        return _run_stages(folder, config, progress=progress, log=log)
 
+
+def _run_stages(
+    out: Path,
+    config: PipelineConfig,
+    *,
+    progress: bool,
+    log: Callable[[str], None] | None,
+) -> dict[str, Any]:
     def say(message: str) -> None:
         if log is not None:
             log(message)

@@ -37,6 +37,7 @@ from twolayer.arch.pipeline import (
     StartOutcome,
     load_inputs,
     load_qtables,
+    record_stage,
     run_starts,
 )
 from twolayer.arch.plan import read_plan_info
@@ -204,7 +205,7 @@ def evaluate_stage(
     out = Path(out)
     world = world if world is not None else load_map(config.map)
     model, policy, ctl = load_inputs(out, config)
-    tables = load_qtables(out).copy()
+    tables = load_qtables(out, config).copy()
     ev = config.evaluate
     tc = TrialConfig(ev.max_ticks, ev.max_restarts, learn=True)
     em = model.event_model()
@@ -236,4 +237,6 @@ def evaluate_stage(
     path = out / FILES["metrics"]
     with atomic_output(path) as tmp:
         tmp.write_text(json.dumps(metrics, indent=2) + "\n")
+    inputs = tuple(FILES[k] for k in ("model", "dwell", "policy", "plan", "qtables"))
+    record_stage(out, "evaluate", config, inputs, (FILES["metrics"],))
     return metrics

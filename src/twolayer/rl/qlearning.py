@@ -18,14 +18,13 @@ references (the names without the suffix) are in :mod:`twolayer.rl.reference`.
 from __future__ import annotations
 
 import math
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from numba import njit
 
-from twolayer.errors import InputError
+from twolayer.errors import InputError, read_npz
 from twolayer.rl.discretise import check_edges, n_rows
 
 __all__ = [
@@ -205,30 +204,34 @@ class QTables:
                 tables that do not fit their configuration (the message names the file).
         """
         p = Path(path)
+        keys: tuple[str, ...] = ("actions", "alpha", "gamma", "epsilon", "bins", "q_init")
+        keys += ("prior_actions", "prior_bonus", "terminal_on_reward", "step_cost", "trace_decay")
+        keys += ("q",)
         try:
-            with np.load(p, allow_pickle=False) as data:
-                config = QConfig(
-                    actions=tuple((int(row[0]), int(row[1])) for row in data["actions"]),
-                    alpha=float(data["alpha"]),
-                    gamma=float(data["gamma"]),
-                    epsilon=float(data["epsilon"]),
-                    bins=tuple(float(b) for b in data["bins"]),
-                    q_init=float(data["q_init"]),
-                    prior_actions=_triple(data["prior_actions"]),
-                    prior_bonus=float(data["prior_bonus"]),
-                    terminal_on_reward=bool(data["terminal_on_reward"]),
-                    step_cost=float(data["step_cost"]),
-                    trace_decay=float(data["trace_decay"]),
-                )
-                q = np.array(data["q"], dtype=np.float64)
+            data = read_npz(p, "a Q-table archive", keys)
         except FileNotFoundError:
             raise InputError("no such Q-table file", path=str(p)) from None
-        except KeyError as e:
-            raise InputError(f"not a Q-table archive: missing key {e}", path=str(p)) from None
-        except (OSError, ValueError, zipfile.BadZipFile) as e:
-            if isinstance(e, InputError):
-                raise InputError(e.message, path=str(p)) from None
-            raise InputError(f"cannot read the Q-table archive: {e}", path=str(p)) from None
+        try:
+            config = QConfig(
+                actions=tuple((int(row[0]), int(row[1])) for row in data["actions"]),
+                alpha=float(data["alpha"]),
+                gamma=float(data["gamma"]),
+                epsilon=float(data["epsilon"]),
+                bins=tuple(float(b) for b in data["bins"]),
+                q_init=float(data["q_init"]),
+                prior_actions=_triple(data["prior_actions"]),
+                prior_bonus=float(data["prior_bonus"]),
+                terminal_on_reward=bool(data["terminal_on_reward"]),
+                step_cost=float(data["step_cost"]),
+                trace_decay=float(data["trace_decay"]),
+            )
+            q = np.array(data["q"], dtype=np.float64)
+        except InputError as e:
+            raise InputError(e.message, path=str(p)) from None
+        except (TypeError, ValueError, IndexError):
+            raise InputError(
+                "not a Q-table archive: arrays of the wrong type", path=str(p)
+            ) from None
         try:
             return cls(q, config)
         except InputError as e:

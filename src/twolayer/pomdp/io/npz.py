@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from twolayer.errors import InputError
+from twolayer.errors import InputError, read_npz
 from twolayer.pomdp.model import POMDP
 from twolayer.pomdp.policy import AlphaVectorPolicy
 
@@ -77,11 +77,7 @@ def _unstack(z: dict[str, np.ndarray], kind: str) -> tuple[sp.csr_array, ...]:
 
 
 def _load(path: Path, what: str) -> dict[str, np.ndarray]:
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            return {k: npz[k] for k in npz.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise InputError(f"not a readable .npz {what} ({exc})", path=str(path)) from exc
+    return read_npz(path, f"an .npz {what}")
 
 
 def load_npz(path: str | Path) -> POMDP:
