@@ -100,9 +100,15 @@ def _holder(fd: int) -> str:
     return text if text.isdigit() else "unknown"
 
 
+_HELD: dict[Path, int] = {}
+"""Folders this process holds, with how many ``with`` blocks hold each."""
+
+
 @contextlib.contextmanager
 def lock_folder(path: str | Path) -> Iterator[Path]:
     """Be the one writer of the folder ``path`` (created if needed) inside the block.
+
+    Re-entrant: inside a block that holds the folder, this process may enter it again.
 
     Raises:
         InputError: the path cannot be a folder, or another process holds the folder (the
@@ -114,6 +120,14 @@ def lock_folder(path: str | Path) -> Iterator[Path]:
     import fcntl
 
     folder = check_folder(path)
+    key = folder.resolve()
+    if key in _HELD:
+        _HELD[key] += 1
+        try:
+            yield folder
+        finally:
+            _HELD[key] -= 1
+        return
     created = not folder.exists()
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -142,12 +156,14 @@ def lock_folder(path: str | Path) -> Iterator[Path]:
         if same:
             break
         os.close(fd)
+    _HELD[key] = 1
     try:
         os.ftruncate(fd, 0)
         os.write(fd, f"{os.getpid()}\n".encode("ascii"))
         remove_stale_temporaries(folder)
         yield folder
     finally:
+        del _HELD[key]
         with contextlib.suppress(FileNotFoundError):
             os.unlink(lock)
         os.close(fd)

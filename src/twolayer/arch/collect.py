@@ -225,7 +225,8 @@ def collect(
     (:class:`~twolayer.arch.config.HandCodedConfig`, :class:`~twolayer.arch.config.CoderConfig`).
     """
     from joblib import Parallel, delayed
-    from tqdm.auto import tqdm
+
+    from twolayer.arch.progress import progress_bar
 
     if hand_config is None or coder_config is None:
         from twolayer.arch import config as core_config
@@ -255,7 +256,7 @@ def collect(
         )
         for s in states
     )
-    bar = tqdm(total=len(states) * per_state, desc="collect", unit="run", disable=not progress)
+    bar = progress_bar(total=len(states) * per_state, desc="collect", unit="run", enabled=progress)
     results = []
     if config.workers == 1:
         for job in jobs:

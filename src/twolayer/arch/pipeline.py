@@ -347,7 +347,7 @@ def run_starts(
     ``max_restarts`` times. A start in the goal itself is reached in 0 ticks. With the RL
     low level and ``learn``, the Q-tables learn across the starts, in order.
     """
-    from tqdm.auto import tqdm
+    from twolayer.arch.progress import progress_bar
 
     n_s = world.n_states
     chosen = tuple(range(n_s)) if starts is None else tuple(starts)
@@ -361,7 +361,7 @@ def run_starts(
     root = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
     streams = root.spawn(n_s)
     outcomes = []
-    for s in tqdm(chosen, desc=desc, unit="start", disable=not progress, leave=False):
+    for s in progress_bar(chosen, desc=desc, unit="start", enabled=progress, leave=False):
         rng = np.random.default_rng(streams[s])
         pose = world.sample_pose(s, rng)
         ticks = hits = failed = attempts = rewards = right = 0
@@ -532,7 +532,7 @@ def train_stage(
     """Train fresh Q-tables: ``passes`` trials of the RL controller, learning on;
     writes ``qtables.npz``. ``on_pass(p, outcomes)``, when given, receives each pass's
     outcomes (the learning curve)."""
-    from tqdm.auto import tqdm
+    from twolayer.arch.progress import progress_bar
 
     out = Path(out)
     world = world if world is not None else _world(config)
@@ -543,7 +543,7 @@ def train_stage(
     else:
         tables = QTables.initial(ctl.q)
     controller = Controller(model.event_model(), policy, "rl", tables, ctl)
-    for p in tqdm(range(tc.passes), desc="train", unit="pass", disable=not progress):
+    for p in progress_bar(range(tc.passes), desc="train", unit="pass", enabled=progress):
         seed = np.random.SeedSequence(config.seed, spawn_key=(STAGE_TRAIN, p))
         outcomes = run_starts(
             world,

@@ -188,31 +188,50 @@ def _need(out: Path, *names: str) -> None:
         )
 
 
-def _run(args: argparse.Namespace) -> int:
+FIRST_COMPILE = (
+    "twolayer: compiling the simulator and controller kernels: the first run only "
+    "(about 30 s), later runs load them from numba's cache"
+)
+
+
+def _compile(*, collect_only: bool) -> None:
+    """Compile (or load) the loop kernels before any progress bar starts, saying so in one
+    line when they are compiled."""
+    from twolayer.arch.warmup import compile_kernels, kernels_cached
+
+    if kernels_cached(collect_only=collect_only) is False:
+        _log(FIRST_COMPILE)
+    compile_kernels(collect_only=collect_only)
+
+
+def _locked(stage: Any, kernels: str | None = "all") -> Any:
+    """``stage(args, cfg)`` as the one writer of ``args.out`` (checked before any work),
+    after compiling the ``kernels`` it needs (``"all"``, ``"collect"`` or None)."""
+
+    def run(args: argparse.Namespace) -> int:
+        check_folder(args.out)
+        cfg = config_from_args(args)
+        with lock_folder(args.out):
+            if kernels is not None:
+                _compile(collect_only=kernels == "collect")
+            return int(stage(args, cfg))
+
+    return run
+
+
+def _run_all(args: argparse.Namespace, cfg: Any) -> int:
     from twolayer.experiments.report import format_table, run_pipeline
 
-    check_folder(args.out)
-    cfg = config_from_args(args)
     metrics = run_pipeline(args.out, cfg, progress=not args.no_progress, log=_log)
     print(format_table(metrics))
     print(f"results in {args.out}")
     return 0
 
 
-def _locked(stage: Any) -> Any:
-    """``stage(args)`` as the one writer of ``args.out`` (checked before any work)."""
-
-    def run(args: argparse.Namespace) -> int:
-        check_folder(args.out)
-        cfg = config_from_args(args)
-        with lock_folder(args.out):
-            return int(stage(args, cfg))
-
-    return run
+_run = _locked(_run_all)
 
 
-@_locked
-def _collect(args: argparse.Namespace, cfg: Any) -> int:
+def _collect_stage(args: argparse.Namespace, cfg: Any) -> int:
     from twolayer.arch.pipeline import collect_stage
 
     model = collect_stage(args.out, cfg, progress=not args.no_progress)
@@ -223,8 +242,10 @@ def _collect(args: argparse.Namespace, cfg: Any) -> int:
     return 0
 
 
-@_locked
-def _plan(args: argparse.Namespace, cfg: Any) -> int:
+_collect = _locked(_collect_stage, "collect")
+
+
+def _plan_stage(args: argparse.Namespace, cfg: Any) -> int:
     from twolayer.arch.pipeline import plan_stage
 
     _need(args.out, "model.POMDP", "dwell.npz")
@@ -238,8 +259,10 @@ def _plan(args: argparse.Namespace, cfg: Any) -> int:
     return 0
 
 
-@_locked
-def _train(args: argparse.Namespace, cfg: Any) -> int:
+_plan = _locked(_plan_stage, None)
+
+
+def _train_stage(args: argparse.Namespace, cfg: Any) -> int:
     from twolayer.arch.pipeline import train_stage
 
     _need(args.out, "model.POMDP", "dwell.npz", "policy.alpha")
@@ -248,8 +271,10 @@ def _train(args: argparse.Namespace, cfg: Any) -> int:
     return 0
 
 
-@_locked
-def _evaluate(args: argparse.Namespace, cfg: Any) -> int:
+_train = _locked(_train_stage)
+
+
+def _evaluate_stage(args: argparse.Namespace, cfg: Any) -> int:
     from twolayer.experiments.report import format_table, report_stage
     from twolayer.experiments.trial import evaluate_stage
 
@@ -259,3 +284,6 @@ def _evaluate(args: argparse.Namespace, cfg: Any) -> int:
         report_stage(args.out, cfg)
     print(format_table(metrics))
     return 0
+
+
+_evaluate = _locked(_evaluate_stage)
