@@ -42,6 +42,9 @@ class InputError(ValueError):
         return where + self.message
 
 
+_UNREADABLE = "not {what}: not a readable .npz archive (truncated, corrupt, or not one at all)"
+
+
 def read_npz(path: str | Path, what: str, keys: tuple[str, ...] = ()) -> dict[str, Any]:
     """Every array of the ``.npz`` archive ``path``, read into memory, pickles refused.
 
@@ -73,10 +76,9 @@ def read_npz(path: str | Path, what: str, keys: tuple[str, ...] = ()) -> dict[st
     except (FileNotFoundError, IsADirectoryError, PermissionError):
         raise
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error):
-        raise InputError(
-            f"not {what}: not a readable .npz archive (truncated, corrupt, or not one at all)",
-            path=str(p),
-        ) from None
+        raise InputError(_UNREADABLE.format(what=what), path=str(p)) from None
+    except (NotImplementedError, RuntimeError):  # zipfile: unknown method, encrypted
+        raise InputError(_UNREADABLE.format(what=what), path=str(p)) from None
     if single:
         raise InputError(f"not {what}: a single .npy array, not an .npz archive", path=str(p))
     missing = [k for k in keys if k not in arrays]
