@@ -3,7 +3,8 @@
 earlier one wrote), and the Python examples.
 
 Three kinds of line are not run as printed: the install-and-test lines of the quick start
-(the suite is what runs this test; ``twolayer run`` from it is run), the stage commands
+(the suite is what runs this test; their ``twolayer run`` is the pipeline section's
+``twolayer run -o out`` with the default folder, run once), the stage commands
 ``collect``, ``plan``, ``train`` and ``evaluate``, which get ``--quick`` (the full budget is
 the one ``twolayer run`` has just run), and the benchmark scripts, which get ``--help``
 (their figures take minutes: they belong to benchmarks/, not the suite).
@@ -43,7 +44,7 @@ def _lines(kind: str) -> list[str]:
 def _argv(line: str) -> list[str] | None:
     """The ``twolayer`` arguments of a README line (None: not a twolayer command)."""
     words = shlex.split(line)
-    if "twolayer" not in words:
+    if "twolayer" not in words or "install" in words:
         return None
     argv = words[words.index("twolayer") + 1 :]
     if argv and argv[0] in STAGES:

@@ -13,13 +13,13 @@ from pathlib import Path
 _SCRIPT = textwrap.dedent(
     """
     import json, sys
-    from twolayer.arch import loop
+    from twolayer.arch import behaviour_run, loop
     from twolayer.arch.warmup import compile_kernels, kernels_cached
     from twolayer.arch.pipeline import PipelineConfig
     from twolayer.experiments.report import run_pipeline
 
     compile_kernels()
-    kernels = (loop._behaviour_loop, loop._tick_loop, loop._policy_nb)
+    kernels = (behaviour_run._behaviour_loop, loop._tick_loop, loop._policy_nb)
     before = [len(k.signatures) for k in kernels]
     run_pipeline(sys.argv[1], PipelineConfig.quick(seed=2))
     after = [len(k.signatures) for k in kernels]

@@ -1,6 +1,6 @@
 """Compiling the pipeline's numba kernels before the work that needs them.
 
-The loop kernels (:func:`twolayer.arch.loop.run_behaviour` for the collection,
+The loop kernels (:func:`twolayer.arch.behaviour_run.run_behaviour` for the collection,
 :func:`~twolayer.arch.loop.run_episode` for training, evaluation and the report) are compiled
 on their first call and then kept in numba's on-disk cache (``cache=True``). Without a cache
 the first call takes 10-30 s per kernel, which a progress bar would count as the first item's
@@ -21,9 +21,10 @@ __all__ = ["compile_kernels", "kernels_cached"]
 
 
 def _dispatchers(collect_only: bool) -> list[Any]:
-    from twolayer.arch import loop
+    from twolayer.arch import behaviour_run, loop
 
-    return [loop._behaviour_loop] if collect_only else [loop._behaviour_loop, loop._tick_loop]
+    collection = behaviour_run._behaviour_loop
+    return [collection] if collect_only else [collection, loop._tick_loop]
 
 
 def kernels_cached(*, collect_only: bool = False) -> bool | None:
