@@ -190,7 +190,7 @@ def _need(out: Path, *names: str) -> None:
 
 FIRST_COMPILE = (
     "twolayer: compiling the simulator and controller kernels: the first run only "
-    "(about 30 s), later runs load them from numba's cache"
+    "(about 35 s of CPU), later runs load them from numba's cache"
 )
 
 
