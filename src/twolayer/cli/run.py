@@ -213,6 +213,9 @@ def _locked(stage: Any, kernels: str | None = "all") -> Any:
         cfg = config_from_args(args)
         with lock_folder(args.out):
             if kernels is not None:
+                from twolayer.sim import read_map
+
+                read_map(cfg.map)  # a bad map is reported before the kernels compile
                 _compile(collect_only=kernels == "collect")
             return int(stage(args, cfg))
 
