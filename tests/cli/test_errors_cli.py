@@ -175,3 +175,15 @@ def test_a_users_own_file_is_read_as_it_is(quick_run: Path, tmp_path: Path, caps
     assert main(["plan", "--quick", "--seed", "3", "-o", str(out)]) == 0
     assert (out / "policy.alpha").is_file()
     assert json.loads((out / "stages.json").read_text())["plan"]["seed"] == 3
+
+
+def test_an_unknown_map_is_reported_before_any_work_and_leaves_no_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys
+) -> None:
+    def no_work(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the kernels were compiled before the map was read")
+
+    monkeypatch.setattr("twolayer.arch.warmup.compile_kernels", no_work)
+    assert main(["run", "--map", "nosuch", "-o", str(tmp_path / "out")]) == 2
+    assert "unknown map 'nosuch'" in _one_line(capsys)
+    assert not (tmp_path / "out").exists()
