@@ -226,3 +226,19 @@ def test_a_truncated_file_is_an_input_error_with_its_line(tmp_path: Path) -> Non
         assert check(name, sample, tmp_path) is None, name
         if name != "alpha":  # the first third of an .alpha file is a (shorter) .alpha file
             assert check(name, sample[: len(sample) // 3], tmp_path) is not None, name
+
+
+def test_an_archive_with_a_garbled_array_header_is_an_input_error(tmp_path: Path) -> None:
+    """numpy's header parser raises tokenize's TokenError on an unbalanced header (found by
+    benchmarks/fuzz_readers.py on mutated Q-tables)."""
+    import io
+    import zipfile
+
+    buf = io.BytesIO()
+    np.save(buf, np.arange(3))
+    garbled = buf.getvalue().replace(b"'descr': '<i8', ", b"'descr': ('<i8', ")
+    with zipfile.ZipFile(tmp_path / "q.npz", "w") as archive:
+        archive.writestr("q.npy", garbled)
+    for name in ("npz-qtables", "npz-runs", "npz-model"):
+        exc = check(name, (tmp_path / "q.npz").read_bytes(), tmp_path)
+        assert exc is not None and "not a readable .npz archive" in str(exc)

@@ -59,6 +59,7 @@ def read_npz(path: str | Path, what: str, keys: tuple[str, ...] = ()) -> dict[st
             or holding pickled objects, which are never loaded) or lacks one of ``keys``;
             the message names the file.
     """
+    import tokenize
     import zipfile
     import zlib
 
@@ -77,7 +78,8 @@ def read_npz(path: str | Path, what: str, keys: tuple[str, ...] = ()) -> dict[st
         raise
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error):
         raise InputError(_UNREADABLE.format(what=what), path=str(p)) from None
-    except (NotImplementedError, RuntimeError):  # zipfile: unknown method, encrypted
+    except (NotImplementedError, RuntimeError, SyntaxError, tokenize.TokenError):
+        # zipfile: an unknown compression method, encryption; numpy: a garbled array header
         raise InputError(_UNREADABLE.format(what=what), path=str(p)) from None
     if single:
         raise InputError(f"not {what}: a single .npy array, not an .npz archive", path=str(p))
