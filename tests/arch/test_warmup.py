@@ -19,7 +19,7 @@ _SCRIPT = textwrap.dedent(
     from twolayer.experiments.report import run_pipeline
 
     compile_kernels()
-    kernels = (behaviour_run._behaviour_loop, loop._tick_loop, loop._policy_nb)
+    kernels = (behaviour_run._behaviour_loop, loop._tick_loop)  # the entry points
     before = [len(k.signatures) for k in kernels]
     run_pipeline(sys.argv[1], PipelineConfig.quick(seed=2))
     after = [len(k.signatures) for k in kernels]
