@@ -16,8 +16,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from twolayer.cli._args import at_least, number, whole
+from twolayer.cli._args import at_least, number, seed, whole
 from twolayer.errors import InputError
+from twolayer.outdir import check_folder, lock_folder
 
 __all__ = ["register"]
 
@@ -36,7 +37,7 @@ def _workers(text: str) -> int:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--map", default="default", help="preset name or map file (default: default)")
-    p.add_argument("--seed", type=int, default=0, help="root seed of every stage (default: 0)")
+    p.add_argument("--seed", type=seed, default=0, help="root seed of every stage (default: 0)")
     p.add_argument(
         "-o",
         "--out",
@@ -119,6 +120,7 @@ def _given(args: argparse.Namespace, name: str) -> Any:
 
 def config_from_args(args: argparse.Namespace) -> Any:
     """The :class:`~twolayer.arch.pipeline.PipelineConfig` of the command line."""
+    from twolayer.arch.collect import available_cores
     from twolayer.arch.config import CoderConfig
     from twolayer.arch.pipeline import PipelineConfig
     from twolayer.arch.plan import PlanConfig
@@ -126,6 +128,11 @@ def config_from_args(args: argparse.Namespace) -> Any:
 
     preset = PipelineConfig.quick if args.quick else PipelineConfig.default
     cfg = preset(map=args.map, seed=args.seed)
+    workers = _given(args, "workers")
+    cores = available_cores()
+    if workers is not None and workers > cores:
+        _log(f"twolayer: --workers {workers} is more than the {cores} cores here: using {cores}")
+        args.workers = cores
     collect = cfg.collect
     for name in ("trials", "timeout", "workers"):
         if _given(args, name) is not None:
@@ -181,20 +188,55 @@ def _need(out: Path, *names: str) -> None:
         )
 
 
-def _run(args: argparse.Namespace) -> int:
+FIRST_COMPILE = (
+    "twolayer: compiling the simulator and controller kernels: the first run only "
+    "(about 35 s of CPU), later runs load them from numba's cache"
+)
+
+
+def _compile(*, collect_only: bool) -> None:
+    """Compile (or load) the loop kernels before any progress bar starts, saying so in one
+    line when they are compiled."""
+    from twolayer.arch.warmup import compile_kernels, kernels_cached
+
+    if kernels_cached(collect_only=collect_only) is False:
+        _log(FIRST_COMPILE)
+    compile_kernels(collect_only=collect_only)
+
+
+def _locked(stage: Any, kernels: str | None = "all") -> Any:
+    """``stage(args, cfg)`` as the one writer of ``args.out`` (checked before any work),
+    after compiling the ``kernels`` it needs (``"all"``, ``"collect"`` or None)."""
+
+    def run(args: argparse.Namespace) -> int:
+        check_folder(args.out)
+        cfg = config_from_args(args)
+        with lock_folder(args.out):
+            if kernels is not None:
+                from twolayer.sim import read_map
+
+                read_map(cfg.map)  # a bad map is reported before the kernels compile
+                _compile(collect_only=kernels == "collect")
+            return int(stage(args, cfg))
+
+    return run
+
+
+def _run_all(args: argparse.Namespace, cfg: Any) -> int:
     from twolayer.experiments.report import format_table, run_pipeline
 
-    cfg = config_from_args(args)
     metrics = run_pipeline(args.out, cfg, progress=not args.no_progress, log=_log)
     print(format_table(metrics))
     print(f"results in {args.out}")
     return 0
 
 
-def _collect(args: argparse.Namespace) -> int:
+_run = _locked(_run_all)
+
+
+def _collect_stage(args: argparse.Namespace, cfg: Any) -> int:
     from twolayer.arch.pipeline import collect_stage
 
-    cfg = config_from_args(args)
     model = collect_stage(args.out, cfg, progress=not args.no_progress)
     print(
         f"{model.n_states}-state model from {cfg.collect.trials} trials: "
@@ -203,10 +245,12 @@ def _collect(args: argparse.Namespace) -> int:
     return 0
 
 
-def _plan(args: argparse.Namespace) -> int:
+_collect = _locked(_collect_stage, "collect")
+
+
+def _plan_stage(args: argparse.Namespace, cfg: Any) -> int:
     from twolayer.arch.pipeline import plan_stage
 
-    cfg = config_from_args(args)
     _need(args.out, "model.POMDP", "dwell.npz")
     s = plan_stage(args.out, cfg).summary()
     bound = "n/a" if s["error_bound"] is None else f"{s['error_bound']:.4g}"
@@ -218,24 +262,31 @@ def _plan(args: argparse.Namespace) -> int:
     return 0
 
 
-def _train(args: argparse.Namespace) -> int:
+_plan = _locked(_plan_stage, None)
+
+
+def _train_stage(args: argparse.Namespace, cfg: Any) -> int:
     from twolayer.arch.pipeline import train_stage
 
-    cfg = config_from_args(args)
     _need(args.out, "model.POMDP", "dwell.npz", "policy.alpha")
     train_stage(args.out, cfg, progress=not args.no_progress)
     print(f"training passes {cfg.train.passes}: {args.out / 'qtables.npz'}")
     return 0
 
 
-def _evaluate(args: argparse.Namespace) -> int:
+_train = _locked(_train_stage)
+
+
+def _evaluate_stage(args: argparse.Namespace, cfg: Any) -> int:
     from twolayer.experiments.report import format_table, report_stage
     from twolayer.experiments.trial import evaluate_stage
 
-    cfg = config_from_args(args)
     _need(args.out, "model.POMDP", "dwell.npz", "policy.alpha", "qtables.npz")
     metrics = evaluate_stage(args.out, cfg, progress=not args.no_progress)
     if not args.no_figures:
         report_stage(args.out, cfg)
     print(format_table(metrics))
     return 0
+
+
+_evaluate = _locked(_evaluate_stage)
