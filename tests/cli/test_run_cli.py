@@ -99,3 +99,17 @@ def test_bad_options_are_usage_errors(tmp_path: Path, capsys: pytest.CaptureFixt
     assert "expected a number >= 1" in capsys.readouterr().err
     assert _main(["evaluate", "-o", str(tmp_path), "--impairment", "0.9"]) == 2
     assert _main(["plan", "-o", str(tmp_path), "--solver", "magic"]) == 2
+
+
+def test_the_paper_profile_is_the_published_system_and_default_the_measured_one() -> None:
+    paper = run_cli.config_from_args(_parser().parse_args(["run", "--profile", "paper"]))
+    default = run_cli.config_from_args(_parser().parse_args(["run"]))
+    assert str(paper.controller.tracker.kind) == "event"
+    assert str(default.controller.tracker.kind) == "particles"
+    assert paper.controller.q.trace_decay == 0.0 and paper.controller.q.step_cost == 0.0
+    assert default.controller.q.trace_decay > 0.0 and default.controller.q.step_cost > 0.0
+    assert not paper.estimate.shaping and paper.plan.epsilon == 1.0
+    assert not paper.train.imitate and not default.train.imitate
+    quick = run_cli.config_from_args(_parser().parse_args(["run", "--profile", "paper", "--quick"]))
+    assert str(quick.controller.tracker.kind) == "event"
+    assert quick.train.passes < paper.train.passes

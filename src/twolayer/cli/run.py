@@ -46,6 +46,12 @@ def _common(p: argparse.ArgumentParser) -> None:
         help="output folder (default: twolayer-run)",
     )
     p.add_argument("--quick", action="store_true", help="a smoke-test budget for every stage")
+    p.add_argument(
+        "--profile",
+        choices=("default", "paper"),
+        default="default",
+        help="the system: default (the best measured) or paper (as Pyeatt & Howe publish it)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -122,12 +128,13 @@ def config_from_args(args: argparse.Namespace) -> Any:
     """The :class:`~twolayer.arch.pipeline.PipelineConfig` of the command line."""
     from twolayer.arch.collect import available_cores
     from twolayer.arch.config import CoderConfig
-    from twolayer.arch.pipeline import PipelineConfig
+    from twolayer.arch.pipeline import profile_config
     from twolayer.arch.plan import PlanConfig
     from twolayer.sim.faults import Faults
 
-    preset = PipelineConfig.quick if args.quick else PipelineConfig.default
-    cfg = preset(map=args.map, seed=args.seed)
+    cfg = profile_config(
+        getattr(args, "profile", "default"), args.map, args.seed, quick=bool(args.quick)
+    )
     workers = _given(args, "workers")
     cores = available_cores()
     if workers is not None and workers > cores:
