@@ -6,7 +6,8 @@ Three kinds of line are not run as printed: the install-and-test lines of the qu
 (the suite is what runs this test; their ``twolayer run`` is the pipeline section's
 ``twolayer run -o out`` with the default folder, run once), the stage commands
 ``collect``, ``plan``, ``train`` and ``evaluate``, which get ``--quick`` (the full budget is
-the one ``twolayer run`` has just run), and the benchmark scripts, which get ``--help``
+the one ``twolayer run`` has just run), ``reproduce``, which gets ``--quick --seeds 1``, and
+the benchmark scripts, which get ``--help``
 (their figures take minutes: they belong to benchmarks/, not the suite).
 """
 
@@ -49,13 +50,25 @@ def _argv(line: str) -> list[str] | None:
     argv = words[words.index("twolayer") + 1 :]
     if argv and argv[0] in STAGES:
         argv.append("--quick")
+    if argv and argv[0] == "reproduce":  # its full budget takes minutes per seed
+        argv.extend(["--quick", "--seeds", "1", "--no-progress"])
     return argv
 
 
 def test_the_readme_has_the_commands_this_test_runs() -> None:
     commands = [_argv(line) for line in _lines("bash")]
     groups = {argv[0] for argv in commands if argv}
-    assert groups == {"run", "collect", "plan", "train", "evaluate", "sim", "pomdp"}
+    assert groups == {
+        "run",
+        "collect",
+        "plan",
+        "train",
+        "evaluate",
+        "sim",
+        "pomdp",
+        "reproduce",
+        "report",
+    }
     assert len(_lines("python")) >= 8
 
 
@@ -81,6 +94,7 @@ def test_every_twolayer_command_of_the_readme_runs(scratch: Path) -> None:
     assert (scratch / "stages" / "episode.gif").is_file()
     assert (scratch / "demo" / "episode.gif").is_file()
     assert (scratch / "rs78.npz").is_file()
+    assert (scratch / "repro" / "report.md").is_file()
     assert ran >= 15
 
 

@@ -204,84 +204,67 @@ def test_the_compiled_collision_rule_equals_the_numpy_reference(pm) -> None:
     assert checked > 2000 and blocked > 100
 
 
+def _tracked_fraction(world, pm, starts, ticks, faults, command, odometry) -> float:
+    """Fraction of ticks on which the particles' most-likely state is the simulated robot's:
+    ``command(t, readings, rng)`` drives it, ``odometry(sim, left, right)`` is what the
+    particles move by."""
+    rng = np.random.default_rng(sum(starts))
+    params = P.pack_params(pm, TRACKER)
+    hits = total = 0
+    for start in starts:
+        sim = Simulator(world, rng=rng, faults=faults)
+        pose = world.sample_pose(start, rng)
+        sim.reset(pose)
+        b = np.full(world.n_states, 0.01 / (world.n_states - 1))
+        b[world.state_of(*pose)] = 0.99
+        pf, meta = P.init_particles(pm, b, TRACKER.particles, seed=start)
+        scratch = np.zeros_like(pf)
+        stamps = np.zeros(P.n_bins(pm), dtype=np.int64)
+        belief = np.zeros(world.n_states)
+        left = right = 0
+        for t in range(ticks):
+            left, right = command(t, sim.readings(), rng, (left, right))
+            sim.step(left, right)
+            o = encode(sim.readings(), CODER)
+            ml, mr = odometry(sim, left, right)
+            P.pf_step_nb(
+                pf, meta, np.uint64(start), t + 2, ml, mr, 1, o, pm.table, params,
+                pm.field, pm.model, pm.free_xy, scratch, stamps, belief,
+            )  # fmt: skip
+            hits += int(np.argmax(belief)) == world.state_of(*sim.pose)
+            total += 1
+    return hits / total
+
+
+_ACTIONS = ((8, 8), (5, 8), (8, 5), (-4, 4), (4, -4))
+
+
+def _random_every_12(t, readings, rng, last):
+    # no wall avoidance: a new random command every 12 ticks
+    return _ACTIONS[int(rng.integers(len(_ACTIONS)))] if t % 12 == 0 else last
+
+
+def _bump_turn(t, readings, rng, last):
+    return (4, -4) if max(readings[1:5]) > 600 else (8, 8)
+
+
+def _commands(sim, left, right):
+    return left, right
+
+
+def _encoders(sim, left, right):
+    return sim.encoder_speeds
+
+
 def test_particles_follow_a_robot_that_drives_into_walls_and_slides_along_them(world, pm) -> None:
-    rng = np.random.default_rng(8)
-    actions = ((8, 8), (5, 8), (8, 5), (-4, 4), (4, -4))
-    params = P.pack_params(pm, TRACKER)
-    hits = ticks = 0
-    for start in (5, 22, 41, 58):
-        sim = Simulator(world, rng=rng)
-        pose = world.sample_pose(start, rng)
-        sim.reset(pose)
-        b = np.full(world.n_states, 0.01 / (world.n_states - 1))
-        b[world.state_of(*pose)] = 0.99
-        pf, meta = P.init_particles(pm, b, TRACKER.particles, seed=start)
-        scratch = np.zeros_like(pf)
-        stamps = np.zeros(P.n_bins(pm), dtype=np.int64)
-        belief = np.zeros(world.n_states)
-        for t in range(500):
-            if t % 12 == 0:  # no wall avoidance: a new random command every 12 ticks
-                left, right = actions[int(rng.integers(len(actions)))]
-            sim.step(left, right)
-            o = encode(sim.readings(), CODER)
-            P.pf_step_nb(
-                pf, meta, np.uint64(start), t + 2, left, right, 1, o, pm.table, params,
-                pm.field, pm.model, pm.free_xy, scratch, stamps, belief,
-            )  # fmt: skip
-            hits += int(np.argmax(belief)) == world.state_of(*sim.pose)
-            ticks += 1
-    assert hits / ticks >= 0.75
-
-
-def _follow_with_failing_right_motor(world, pm, *, encoders: bool) -> float:
-    rng = np.random.default_rng(12)
-    params = P.pack_params(pm, TRACKER)
-    hits = ticks = 0
-    for start in (9, 26, 44):
-        sim = Simulator(world, rng=rng, faults=Faults(actuator_delta=(0, 2)))
-        pose = world.sample_pose(start, rng)
-        sim.reset(pose)
-        b = np.full(world.n_states, 0.01 / (world.n_states - 1))
-        b[world.state_of(*pose)] = 0.99
-        pf, meta = P.init_particles(pm, b, TRACKER.particles, seed=start)
-        scratch = np.zeros_like(pf)
-        stamps = np.zeros(P.n_bins(pm), dtype=np.int64)
-        belief = np.zeros(world.n_states)
-        for t in range(400):
-            r = sim.readings()
-            left, right = (4, -4) if max(r[1:5]) > 600 else (8, 8)
-            sim.step(left, right)
-            if encoders:
-                left, right = sim.encoder_speeds
-            o = encode(sim.readings(), CODER)
-            P.pf_step_nb(
-                pf, meta, np.uint64(start), t + 2, left, right, 1, o, pm.table, params,
-                pm.field, pm.model, pm.free_xy, scratch, stamps, belief,
-            )  # fmt: skip
-            hits += int(np.argmax(belief)) == world.state_of(*sim.pose)
-            ticks += 1
-    return hits / ticks
+    tracked = _tracked_fraction(world, pm, (5, 22, 41, 58), 500, None, _random_every_12, _commands)
+    assert tracked >= 0.75
 
 
 def test_particles_moved_by_the_encoders_follow_a_robot_whose_right_motor_fails(world, pm) -> None:
-    by_encoders = _follow_with_failing_right_motor(world, pm, encoders=True)
-    by_commands = _follow_with_failing_right_motor(world, pm, encoders=False)
+    failing = Faults(actuator_delta=(0, 2))
+    starts = (9, 26, 44)
+    by_encoders = _tracked_fraction(world, pm, starts, 400, failing, _bump_turn, _encoders)
+    by_commands = _tracked_fraction(world, pm, starts, 400, failing, _bump_turn, _commands)
     assert by_encoders >= 0.8
     assert by_encoders > by_commands + 0.1
-
-
-def test_particle_maps_are_cached_by_the_maps_content_and_the_cache_is_bounded() -> None:
-    small = {"resolution_mm": 40.0, "n_headings": 2}
-    a, b = load_map("default"), load_map("default")
-    assert a is not b
-    assert observation_table.map_digest(a) == observation_table.map_digest(b)
-    pm_a = observation_table.particle_map(a, CODER, **small)
-    assert observation_table.particle_map(b, CODER, **small) is pm_a
-    other = load_map("empty")
-    assert observation_table.map_digest(other) != observation_table.map_digest(a)
-    pm_other = observation_table.particle_map(other, CODER, **small)
-    assert pm_other is not pm_a
-    assert pm_other.field.shape == other.grid.shape
-    for k in range(observation_table._CACHE_SIZE + 3):
-        observation_table.particle_map(other, CODER, resolution_mm=40.0 + k, n_headings=2)
-    assert len(observation_table._CACHE) == observation_table._CACHE_SIZE

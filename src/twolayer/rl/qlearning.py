@@ -245,6 +245,15 @@ def _triple(values: np.ndarray) -> tuple[int, int, int]:
     return (v[0], v[1], v[2])
 
 
+@njit(cache=True, inline="always")
+def _row_max(row: np.ndarray) -> float:
+    """The largest value of a table row (n_actions,)."""
+    best = row[0]
+    for b in range(1, row.shape[0]):
+        best = max(best, row[b])
+    return best
+
+
 @njit(cache=True)
 def choose_nb(row: np.ndarray, u: float, epsilon: float) -> int:
     """ε-greedy action of a table row (n_actions,) from one uniform draw u ∈ [0, 1)."""
@@ -271,13 +280,7 @@ def q_update_nb(
     terminal: bool,
 ) -> float:
     """One Q-learning step on ``table`` (n_rows, n_actions) in place; returns the TD error."""
-    target = reward
-    if not terminal:
-        best = table[s_next, 0]
-        for b in range(1, table.shape[1]):
-            if table[s_next, b] > best:
-                best = table[s_next, b]
-        target += gamma * best
+    target = reward if terminal else reward + gamma * _row_max(table[s_next])
     delta = target - table[s, a]
     table[s, a] += alpha * delta
     return delta
@@ -286,10 +289,7 @@ def q_update_nb(
 @njit(cache=True)
 def is_greedy_nb(row: np.ndarray, a: int) -> bool:
     """Whether action ``a`` has the largest value of the table row (n_actions,)."""
-    best = row[0]
-    for b in range(1, row.shape[0]):
-        best = max(best, row[b])
-    return row[a] >= best
+    return row[a] >= _row_max(row)
 
 
 @njit(cache=True)
@@ -313,13 +313,7 @@ def q_trace_update_nb(
     their eligibilities, ``tr_n`` (1,) int64 how many are live. (s, a) gets eligibility 1,
     every live pair moves by α·δ·e, then e ← γλ·e; pairs below TRACE_FLOOR are dropped, and
     all of them on a terminal step. Returns the TD error δ."""
-    target = reward
-    if not terminal:
-        best = table[s_next, 0]
-        for b in range(1, table.shape[1]):
-            if table[s_next, b] > best:
-                best = table[s_next, b]
-        target += gamma * best
+    target = reward if terminal else reward + gamma * _row_max(table[s_next])
     delta = target - table[s, a]
     n = tr_n[0]
     found = -1
