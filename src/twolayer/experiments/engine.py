@@ -396,7 +396,7 @@ def run_sweep(
         executor: where the jobs run.
         progress: one bar over the tasks (with the ETA) on stderr.
     """
-    from tqdm.auto import tqdm
+    from twolayer.arch.progress import progress_bar
 
     done = store.done()
     todo = [t for t in tasks if t.key not in done]
@@ -408,12 +408,9 @@ def run_sweep(
         return build_key(seed) in done and all((folder / FILES[r]).is_file() for r in BUILD_FILES)
 
     to_build = [s for s in seeds if not ready(s)]
-    bar = tqdm(
-        total=len(todo) + len(to_build),
-        desc="reproduce",
-        unit="task",
-        disable=not progress,
-        smoothing=0.05,
+    # redrawn on a terminal, plain lines in a file or a pipe
+    bar = progress_bar(
+        total=len(todo) + len(to_build), desc="reproduce", unit="task", enabled=progress
     )
     try:
         shared_world = executor.share(world)
