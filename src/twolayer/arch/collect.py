@@ -174,6 +174,14 @@ def _die_with_parent(parent: int) -> None:
         os._exit(1)
 
 
+def worker_backend() -> Any:
+    """A joblib (loky) backend whose workers die with this process (:func:`_die_with_parent`),
+    for every pool of local worker processes the package starts."""
+    from joblib.parallel import LokyBackend
+
+    return LokyBackend(initializer=_die_with_parent, initargs=(os.getpid(),))
+
+
 def _runs_of_state(
     world: World,
     faults: Faults,
@@ -264,10 +272,8 @@ def collect(
             results.append(fn(*args, **kwargs))
             bar.update(per_state)
     else:
-        from joblib.parallel import LokyBackend
-
         workers = available_cores() if config.workers == -1 else config.workers
-        backend = LokyBackend(initializer=_die_with_parent, initargs=(os.getpid(),))
+        backend = worker_backend()
         runner = Parallel(
             n_jobs=min(workers, available_cores()), backend=backend, return_as="generator"
         )

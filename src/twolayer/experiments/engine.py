@@ -256,8 +256,13 @@ class LocalExecutor:
             return
         from joblib import Parallel, delayed
 
+        from twolayer.arch.collect import worker_backend
+
         parallel = Parallel(
-            n_jobs=min(self.workers, len(jobs)), return_as="generator_unordered", batch_size=1
+            n_jobs=min(self.workers, len(jobs)),
+            backend=worker_backend(),  # the workers die with this process, even on SIGKILL
+            return_as="generator_unordered",
+            batch_size=1,
         )
         yield from parallel(delayed(_call)(i, fn, args) for i, args in enumerate(jobs))
 
