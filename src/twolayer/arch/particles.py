@@ -161,17 +161,8 @@ def _collide(
         return x + dx, y + dy, False
     if end_hit:
         return x, y, True
-    norm = math.hypot(sx, sy)
-    if norm > 0.0:
-        nx = sx / norm
-        ny = sy / norm
-        into = dx * nx + dy * ny
-        if into > 0.0:
-            tx = dx - into * nx
-            ty = dy - into * ny
-            if kernels.ring_clear(field, model, x + tx, y + ty):
-                return x + tx, y + ty, False
-    return x, y, False
+    slid, tx, ty = kernels.side_slide(field, model, x, y, dx, dy, sx, sy)
+    return (x + tx, y + ty, False) if slid else (x, y, False)
 
 
 _PARAMS: dict[tuple[int, TrackerConfig], tuple[ParticleMap, np.ndarray]] = {}

@@ -401,6 +401,34 @@ def ring_hits(
 
 
 @njit(inline="always", **_COMPILE)
+def side_slide(
+    field: np.ndarray,
+    model: np.ndarray,
+    x: float,
+    y: float,
+    dx: float,
+    dy: float,
+    sx: float,
+    sy: float,
+) -> tuple[bool, float, float]:
+    """The slide after a side hit of a move by (dx, dy) [mm] from (x, y) [mm], whose hit
+    points sum to the offset (sx, sy) [mm] (:func:`ring_hits`): only the part of the move
+    perpendicular to the hits' mean direction is made, when that is clear. Returns (whether
+    it is made, its x part, its y part)."""
+    norm = math.hypot(sx, sy)
+    if norm > 0.0:
+        nx = sx / norm
+        ny = sy / norm
+        into = dx * nx + dy * ny
+        if into > 0.0:
+            tx = dx - into * nx
+            ty = dy - into * ny
+            if ring_clear(field, model, x + tx, y + ty):
+                return True, tx, ty
+    return False, 0.0, 0.0
+
+
+@njit(inline="always", **_COMPILE)
 def ring_clear(field: np.ndarray, model: np.ndarray, x: float, y: float) -> bool:
     """Whether no ring test point of a robot centred at (x, y) [mm] hits an obstacle."""
     inv_res = model[M_INV_RES]
@@ -457,20 +485,11 @@ def _move(
     if end_hit:
         state[S_THETA] = theta
         return True
-    # A side hit: keep the new heading and slide along the obstacle, i.e. keep only the part
-    # of the move perpendicular to the mean direction of the hits; stay put if that is
-    # blocked too.
-    norm = math.hypot(sx, sy)
-    if norm > 0.0:
-        nx = sx / norm
-        ny = sy / norm
-        into = dx * nx + dy * ny
-        if into > 0.0:
-            tx = dx - into * nx
-            ty = dy - into * ny
-            if ring_clear(field, model, x + tx, y + ty):
-                state[S_X] = x + tx
-                state[S_Y] = y + ty
+    # A side hit: keep the new heading and slide along the obstacle
+    slid, tx, ty = side_slide(field, model, x, y, dx, dy, sx, sy)
+    if slid:
+        state[S_X] = x + tx
+        state[S_Y] = y + ty
     return True
 
 
