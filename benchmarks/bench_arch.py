@@ -1,16 +1,22 @@
 """Speed of the two-layer architecture; prints one JSON line.
 
+The workload is the default profile's system of one seed, built as ``twolayer run`` builds
+it (collection with ``--trials`` hand-coded runs per state and behaviour, default 10, on one
+worker; the default planning solve; 10 training passes from fresh tables), in a temporary
+folder, once per process.
+
 ``loop_ticks_per_s``: the whole controller loop (simulator + coder + particle tracker +
-policy + Q-learning: the RL low level, learning on, its tables starting from the hand-coded
-behaviours as training does) on one core, over episodes from all 64 start states of the
-default map, after a warm-up that compiles the kernels, by CPU time (the machine is shared);
-``loop_ticks_per_s_hand``: the same with the hand-coded low level. The event model is
-estimated as the pipeline does (``--trials`` hand-coded runs per state and behaviour, default
-10, one worker) and the policy is the QMDP vectors of its planning POMDP, padded to
-``--vectors`` alpha vectors (the cost of the policy step grows with their number).
+policy + Q(λ) learning: the RL low level with its trained tables, learning on, as in the
+experiments' trials) on one core, over episodes from all 64 start states of the default map,
+after a warm-up that compiles the kernels, by CPU time (the machine is shared);
+``loop_ticks_per_s_fresh``: the same from fresh tables (the first pass of training: the
+modules press against walls and the particles collide, which costs more per tick);
+``loop_ticks_per_s_hand``: the hand-coded low level; ``loop_ticks_per_s_replan_every_tick``:
+the trained RL system with the policy product on every tick. The policy is the planned one,
+its vectors repeated (each copy lowered by 1e-6, so the choices stay the same) up to
+``--vectors`` alpha vectors: the cost of the policy step grows with their number.
 ``solve_seconds`` (with ``solve_error_bound`` and ``solve_vectors``): the pipeline's default
-planning solve of that model's planning POMDP (``benchmarks/bench_arch_solve.py`` compares
-solvers).
+planning solve of that model (``benchmarks/bench_arch_solve.py`` compares solvers).
 
 Each figure is one function (``figure_*``); add a figure by adding a function and its key to
 ``FIGURES``.
@@ -21,44 +27,60 @@ Run: ``taskset -c 0 python benchmarks/bench_arch.py [--ticks N] [--vectors K]``
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import json
+import tempfile
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
-from twolayer.arch.behaviours import hand_prior_tables
-from twolayer.arch.collect import CollectConfig, collect
 from twolayer.arch.config import ControllerConfig
-from twolayer.arch.estimate import EstimatedModel, estimate
+from twolayer.arch.estimate import EstimatedModel
 from twolayer.arch.loop import run_episode
-from twolayer.arch.plan import PlanConfig, plan
-from twolayer.pomdp import POMDP
-from twolayer.pomdp.solvers import make_solver
+from twolayer.arch.pipeline import (
+    PipelineConfig,
+    collect_stage,
+    load_inputs,
+    load_qtables,
+    plan_stage,
+    train_stage,
+)
+from twolayer.arch.plan import PlanResult
+from twolayer.pomdp import AlphaVectorPolicy
 from twolayer.rl import QTables
 from twolayer.sim import load_map
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class Built:
+    """One seed's default system: model, planned policy, controller and trained tables."""
+
+    model: EstimatedModel
+    policy: AlphaVectorPolicy
+    controller: ControllerConfig
+    tables: QTables
+    plan: PlanResult
+
+
 @functools.cache
-def estimated(trials: int, seed: int) -> EstimatedModel:
-    """The default map's model of ``trials`` collection trials with the default controller
-    (as ``twolayer collect`` estimates it), collected once per process."""
-    world = load_map("default")
-    config = ControllerConfig()
-    data = collect(
-        world,
-        CollectConfig(trials=trials, workers=1, seed=seed),
-        hand_config=config.hand,
-        coder_config=config.coder,
+def built(trials: int, seed: int) -> Built:
+    """The default profile's system of ``seed`` (collect on one worker, plan, train), built
+    once per process in a temporary folder."""
+    base = PipelineConfig.default(seed=seed)
+    config = dataclasses.replace(
+        base, collect=dataclasses.replace(base.collect, trials=trials, workers=1, seed=seed)
     )
-    return estimate(data, world.goal_state, coder=config.coder)
-
-
-def qmdp_policy(pomdp: POMDP) -> tuple[np.ndarray, np.ndarray]:
-    """QMDP alpha vectors of a planning POMDP."""
-    sol = make_solver("qmdp").solve(pomdp)
-    return np.asarray(sol.policy.vectors), np.asarray(sol.policy.actions)
+    with tempfile.TemporaryDirectory(prefix="bench-arch-") as tmp:
+        folder = Path(tmp)
+        collect_stage(folder, config)
+        result = plan_stage(folder, config)
+        train_stage(folder, config)
+        model, policy, ctl = load_inputs(folder, config)
+        tables = load_qtables(folder)
+    return Built(model, policy, ctl, tables, result)
 
 
 def figure_loop_ticks_per_s(
@@ -68,21 +90,25 @@ def figure_loop_ticks_per_s(
     replan: str = "event",
     low_level: str = "rl",
     trials: int = 10,
+    fresh: bool = False,
 ) -> float:
     """Ticks per second of the full controller loop (see the module docstring); ``replan``
     as in :class:`ControllerConfig` (``"tick"``: the policy product on every tick)."""
     world = load_map("default")
-    config = ControllerConfig(replan=replan)
-    est = estimated(trials, seed)
-    model = est.event_model()
-    vectors, actions = qmdp_policy(est.pomdp)
+    system = built(trials, seed)
+    config = dataclasses.replace(system.controller, replan=replan)
+    model = system.model.event_model()
+    vectors = np.asarray(system.policy.vectors)
+    actions = np.asarray(system.policy.actions)
     rng = np.random.default_rng(seed)
     reps = max(1, -(-n_vectors // len(vectors)))
-    vectors = np.tile(vectors, (reps, 1))[:n_vectors] - 1e-6 * np.arange(n_vectors)[:, None]
-    actions = np.tile(actions, reps)[:n_vectors]
+    vectors = (
+        np.repeat(vectors, reps, axis=0)[:n_vectors] - 1e-6 * (np.arange(n_vectors) % reps)[:, None]
+    )
+    actions = np.repeat(actions, reps)[:n_vectors]
     tables: QTables | None = None
     if low_level == "rl":
-        tables = hand_prior_tables(config.hand, config.q)
+        tables = QTables.initial(config.q) if fresh else system.tables.copy()
     warm = world.sample_pose(0, rng)
     run_episode(world, None, model, vectors, actions, low_level, tables, config,
                 start_pose=warm, rng=rng, max_ticks=50)  # fmt: skip
@@ -101,10 +127,9 @@ def figure_loop_ticks_per_s(
 
 
 def solve_figures(trials: int = 10, seed: int = 0) -> dict[str, float]:
-    """The pipeline's default planning solve (incremental pruning) of the planning POMDP
-    estimated from ``trials`` collection trials: seconds and the solver's error bound."""
-    result = plan(estimated(trials, seed).pomdp, PlanConfig())
-    stats = result.solution.stats
+    """The pipeline's default planning solve of the built system's model: seconds, the
+    solver's error bound and the vectors."""
+    stats = built(trials, seed).plan.solution.stats
     return {
         "solve_seconds": float(stats.seconds),
         "solve_error_bound": float(stats.error_bound) if stats.error_bound is not None else -1.0,
@@ -121,6 +146,10 @@ def best_of(repeats: int, measure: Callable[[], float]) -> float:
 FIGURES: dict[str, Callable[[argparse.Namespace], float]] = {
     "loop_ticks_per_s": lambda a: best_of(
         a.repeats, lambda: figure_loop_ticks_per_s(a.ticks, a.vectors, a.seed, trials=a.trials)
+    ),
+    "loop_ticks_per_s_fresh": lambda a: best_of(
+        a.repeats,
+        lambda: figure_loop_ticks_per_s(a.ticks, a.vectors, a.seed, trials=a.trials, fresh=True),
     ),
     "loop_ticks_per_s_hand": lambda a: best_of(
         a.repeats,

@@ -444,3 +444,72 @@ def test_the_reward_counts_are_those_of_the_per_tick_records(world, event_model,
     first = int(given[0])
     assert right <= res.rewarded_right <= right + first
     assert 0 < res.rewarded_right <= res.rewarded
+
+
+@pytest.mark.parametrize("low_level", ["hand", "rl"])
+def test_the_event_counts_are_the_most_likely_changes_of_the_records(
+    world, event_model, policy, low_level
+) -> None:
+    from twolayer.arch.adapt import EventCounts
+    from twolayer.arch.loop import _make_episode
+
+    vectors, actions = policy
+    n_s = world.n_states
+    pose = world.sample_pose(21, np.random.default_rng(2))
+    # only the transitions of a random support are counted; the others are dropped
+    support = np.random.default_rng(4).random((3, n_s, n_s)) < 0.7
+    counts = EventCounts.zeros(3, n_s, support)
+    counts.counts[1, 2, 3] = 5  # the episode adds to what is there
+    tables = QTables.initial(QConfig(epsilon=0.3)) if low_level == "rl" else None
+    args = (world, None, event_model, vectors, actions, low_level)
+    res = run_episode(
+        *args, tables.copy() if tables else None, ControllerConfig(), start_pose=pose,
+        rng=np.random.default_rng(3), max_ticks=1500, record=True, event_counts=counts,
+    )  # fmt: skip
+    ep = _make_episode(
+        *args, tables.copy() if tables else None, ControllerConfig(), pose, 1500,
+        np.random.default_rng(3), True, False, None,
+    )  # fmt: skip
+    want = EventCounts.zeros(3, n_s)
+    want.counts[1, 2, 3] = 5
+    dropped = 0
+    last, seg = int(ep.ts[TS_MOST_LIKELY]), 0
+    for t in range(res.ticks):
+        seg += 1
+        ml, beh = int(res.most_likely[t]), int(res.behaviours[t])
+        if ml != last:
+            if support[beh, last, ml]:
+                want.counts[beh, last, ml] += 1
+                want.runs[beh, last] += 1
+                want.ticks[beh, last] += seg
+            else:
+                dropped += 1
+            seg = 0
+        elif t + 1 < res.ticks and res.behaviours[t + 1] != beh:
+            seg = 0
+        last = ml
+    assert want.events > 3 and dropped > 0
+    assert counts.n_dropped == dropped
+    np.testing.assert_array_equal(counts.counts, want.counts)
+    np.testing.assert_array_equal(counts.runs, want.runs)
+    np.testing.assert_array_equal(counts.ticks, want.ticks)
+    # counting changes nothing else
+    plain = run_episode(
+        *args, tables.copy() if tables else None, ControllerConfig(), start_pose=pose,
+        rng=np.random.default_rng(3), max_ticks=1500, record=True,
+    )  # fmt: skip
+    np.testing.assert_array_equal(plain.most_likely, res.most_likely)
+    assert plain.ticks == res.ticks
+
+
+def test_event_counts_of_the_wrong_shape_are_an_input_error(world, event_model, policy) -> None:
+    from twolayer.arch.adapt import EventCounts
+    from twolayer.errors import InputError
+
+    vectors, actions = policy
+    with pytest.raises(InputError, match="event counts"):
+        run_episode(
+            world, None, event_model, vectors, actions, "hand", None,
+            start_pose=world.sample_pose(21, np.random.default_rng(2)),
+            rng=np.random.default_rng(3), max_ticks=10, event_counts=EventCounts.zeros(3, 5),
+        )  # fmt: skip

@@ -100,3 +100,73 @@ def test_a_sequence_needs_one_seed_per_trial(arch, world) -> None:
 
     with pytest.raises(InputError, match="3 fault settings for 2 trial seeds"):
         run_sequence(world, _controller(arch, "hand"), FAULTS, TINY_TRIAL, seeds=SEEDS[:2])
+
+
+@pytest.fixture(scope="module")
+def adapting(arch, tmp_path_factory: pytest.TempPathFactory, world):
+    """The tiny architecture with a top layer that re-estimates after every trial."""
+    import dataclasses
+
+    from twolayer.arch.adapt import ModelAdapter
+    from twolayer.arch.pipeline import load_inputs
+
+    out = tmp_path_factory.mktemp("adapting")
+    cfg = tiny_pipeline(5)
+    result = build_architecture(cfg, world, world_digest(world))
+    folder = seed_folder(out, 5)
+    folder.mkdir(parents=True)
+    for role, data in result.files.items():
+        (folder / FILES[role]).write_bytes(data)
+    model = load_inputs(folder, cfg)[0]
+    adapter = ModelAdapter(model, cfg.estimate, cfg.plan, every=1)
+    return dataclasses.replace(arch, adapter=adapter), model
+
+
+@pytest.mark.parametrize("system", ["hand", "rl"])
+def test_an_adapting_sequence_re_plans_from_the_events_of_its_trials(
+    adapting, world, system
+) -> None:
+    import dataclasses
+
+    arch, model = adapting
+    adapter = arch.adapter
+    tables = arch.q_tables.copy() if system == "rl" else None
+    seq = run_sequence(
+        world, _controller(arch, system, tables), FAULTS, TINY_TRIAL, seeds=SEEDS, adapter=adapter
+    )
+    # the same by hand: trial k runs on the model re-estimated from trials 0..k-1's events
+    tables = arch.q_tables.copy() if system == "rl" else None
+    controller = dataclasses.replace(
+        _controller(arch, system, tables), event_counts=adapter.fresh_counts()
+    )
+    models = []
+    for k in range(len(FAULTS)):
+        if k > 0:
+            new, policy = adapter.replan(controller.event_counts)
+            models.append(new)
+            controller = dataclasses.replace(
+                controller, event_model=new.event_model(), policy=policy
+            )
+        alone = run_trial(world, controller, TINY_TRIAL, seed=trial_seed(5, k), faults=FAULTS[k])
+        assert alone.metrics == seq[k].metrics, k
+    assert controller.event_counts.events > 20
+    # the tracker's events moved the model away from the collection's
+    assert not np.allclose(models[-1].event_T, model.event_T)
+    assert np.all(models[-1].counts >= model.counts)
+    # a sweep task of the adapting architecture is that sequence
+    cond = Condition("fig4", "severe", tuple(Step(float(k), f) for k, f in enumerate(FAULTS)))
+    task = run_task(Task(cond, system, 5, (0, 1, 2)), arch, world, world_digest(world), TINY_TRIAL)
+    assert [m for _, _, m in task.rows] == [r.metrics.as_dict() for r in seq]
+
+
+def test_an_adapting_architecture_runs_the_hand_coded_trials_as_sequences(adapting, world):
+    from twolayer.errors import InputError
+    from twolayer.experiments.sweep import tasks_of
+
+    arch, _ = adapting
+    cond = Condition("fig4", "severe", tuple(Step(float(k), f) for k, f in enumerate(FAULTS)))
+    assert [t.steps for t in tasks_of([cond], [5]) if t.system == "hand"] == [(0,), (1,), (2,)]
+    both = tasks_of([cond], [5], hand_sequences=True)
+    assert [(t.system, t.steps) for t in both] == [("rl", (0, 1, 2)), ("hand", (0, 1, 2))]
+    with pytest.raises(InputError, match="whole sequences"):
+        run_task(Task(cond, "hand", 5, (1,)), arch, world, world_digest(world), TINY_TRIAL)

@@ -64,6 +64,7 @@ __all__ = [
     "mdp_values",
     "planning_pomdp",
     "save_model",
+    "smoothed_events",
     "state_names",
 ]
 
@@ -217,6 +218,28 @@ def _coder_dict(coder: Any) -> dict[str, Any]:
     }
 
 
+def smoothed_events(
+    counts: NDArray[np.int64],
+    ticks: NDArray[np.int64],
+    runs: NDArray[np.int64],
+    fallback_dwell: float,
+    config: EstimateConfig,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(T (A, S, S), dwell (A, S)) of the module docstring from raw transition counts
+    (A, S, S) and tick and run totals (A, S); an action without any run gets the dwell
+    ``fallback_dwell`` [ticks] as its mean."""
+    n_s = counts.shape[1]
+    lam = config.transition_prior
+    T = (counts + lam / n_s) / (counts.sum(axis=2, keepdims=True) + lam)
+    total_runs = runs.sum(axis=1)
+    per_action = np.where(
+        total_runs > 0, ticks.sum(axis=1) / np.maximum(total_runs, 1), fallback_dwell
+    )
+    kappa = config.dwell_prior
+    dwell = np.maximum((ticks + kappa * per_action[:, None]) / (runs + kappa), 1.0)
+    return T, dwell
+
+
 def estimate(
     data: RunData, goal: int, config: EstimateConfig | None = None, *, coder: Any = None
 ) -> EstimatedModel:
@@ -231,15 +254,8 @@ def estimate(
     if not 0 <= goal < n_s:
         raise InputError(f"goal state {goal} is not in 0..{n_s - 1}")
     counts = data.transition_counts()
-    lam = config.transition_prior
-    T = (counts + lam / n_s) / (counts.sum(axis=2, keepdims=True) + lam)
     ticks, runs = data.tick_totals()
-    per_action = np.where(
-        runs.sum(axis=1) > 0, ticks.sum(axis=1) / np.maximum(runs.sum(axis=1), 1), data.timeout
-    )
-    kappa = config.dwell_prior
-    dwell = (ticks + kappa * per_action[:, None]) / (runs + kappa)
-    dwell = np.maximum(dwell, 1.0)
+    T, dwell = smoothed_events(counts, ticks, runs, float(data.timeout), config)
     beta = config.sensor_prior
     sensor_p = ((data.bit_ones + beta) / (data.bit_ticks[:, None] + 2.0 * beta)).T.copy()
     return EstimatedModel(

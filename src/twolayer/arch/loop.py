@@ -45,6 +45,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from twolayer.arch.adapt import EventCounts
 from twolayer.arch.behaviours import Behaviour, hand_command_nb, next_turned_nb
 from twolayer.arch.coder import encode_nb
 from twolayer.arch.config import (
@@ -99,7 +100,9 @@ _C_PEND, _C_PL, _C_PR, _C_PO = 8, 9, 10, 11
 # the ticks with a reward, and those whose reward was right (+1 exactly when the true state
 # is the expected next state of the behaviour and the last most-likely state)
 _C_REWARDS, _C_RIGHT = 12, 13
-_C_SIZE = 14
+# ticks since the most-likely state or the behaviour last changed (the tracker's dwell)
+_C_SEG = 14
+_C_SIZE = 15
 # kernel status
 _ST_BLOCK, _ST_EVENT, _ST_GOAL, _ST_TIMEOUT = 0, 1, 2, 3
 
@@ -327,6 +330,30 @@ class RLArrays(NamedTuple):
     """(1,) int64: the live entries of the trace."""
 
 
+class EventCountArrays(NamedTuple):
+    """The tracker's own events, counted for the model's re-estimation
+    (:mod:`twolayer.arch.adapt`); stand-ins when they are not counted.
+
+    An event is a change of the most-likely state from s to s' while behaviour a is active;
+    where ``support[a, s, s']`` holds, ``counts[a, s, s']`` and ``runs[a, s]`` grow by one and
+    ``ticks[a, s]`` by the ticks since the most-likely state or the behaviour last changed
+    (the dwell, as a collection run measures it from the behaviour's start); elsewhere
+    ``dropped[0]`` grows by one."""
+
+    on: bool
+    """Whether the events are counted."""
+    counts: np.ndarray
+    """(A, S, S) int64 [behaviour, most-likely state, next most-likely state], in place."""
+    ticks: np.ndarray
+    """(A, S) int64: the dwell ticks of those events, in place."""
+    runs: np.ndarray
+    """(A, S) int64: the events counted per (behaviour, state), in place."""
+    support: np.ndarray
+    """(A, S, S) bool: the transitions that are counted."""
+    dropped: np.ndarray
+    """(1,) int64: the events outside the support, in place."""
+
+
 class LoopArgs(NamedTuple):
     """The loop's counters and where an episode ends."""
 
@@ -371,6 +398,7 @@ def _tick_loop(
     particles: ParticleArrays,
     policy: PolicyArrays,
     rl: RLArrays,
+    events: EventCountArrays,
     loop: LoopArgs,
     rand: np.ndarray,
     ctl: np.ndarray,
@@ -488,6 +516,19 @@ def _tick_loop(
             age = 0
             cs[_C_TURNED] = 0
         cs[_C_AGE] = age
+        seg = cs[_C_SEG] + 1
+        if ml != old_ml:
+            if events.on and 0 <= old_ml < events.runs.shape[1]:
+                if events.support[beh, old_ml, ml]:
+                    events.counts[beh, old_ml, ml] += 1
+                    events.runs[beh, old_ml] += 1
+                    events.ticks[beh, old_ml] += seg
+                else:
+                    events.dropped[0] += 1
+            seg = 0
+        elif new_beh != beh:
+            seg = 0
+        cs[_C_SEG] = seg
         if rl.on:
             s_next = discretise_nb(readings, rl.edges)
             if rl.learn:
@@ -583,6 +624,7 @@ class _Episode:
     particles: ParticleArrays
     policy: PolicyArrays
     rl: RLArrays
+    events: EventCountArrays
     loop: LoopArgs
     streams: Streams
     rec_int: np.ndarray
@@ -624,6 +666,7 @@ class _Episode:
                 self.particles,
                 self.policy,
                 self.rl,
+                self.events,
                 self.loop,
                 s.rand,
                 s.ctl,
@@ -804,6 +847,23 @@ def _rl_arrays(q_tables: QTables | None, learn: bool) -> RLArrays:
     )
 
 
+def _event_count_arrays(counts: EventCounts | None) -> EventCountArrays:
+    """The kernel's view of ``counts`` (stand-ins when None)."""
+    if counts is None:
+        return EventCountArrays(
+            False,
+            np.zeros((1, 1, 1), dtype=np.int64),
+            np.zeros((1, 1), dtype=np.int64),
+            np.zeros((1, 1), dtype=np.int64),
+            np.zeros((1, 1, 1), dtype=np.bool_),
+            np.zeros(1, dtype=np.int64),
+        )
+    assert counts.support is not None and counts.dropped is not None  # set by __post_init__
+    return EventCountArrays(
+        True, counts.counts, counts.ticks, counts.runs, counts.support, counts.dropped
+    )
+
+
 def _make_episode(
     world: World,
     faults: Faults | None,
@@ -819,6 +879,7 @@ def _make_episode(
     learn: bool,
     record: bool,
     initial_belief: np.ndarray | None,
+    event_counts: EventCounts | None = None,
 ) -> _Episode:
     config = ControllerConfig() if config is None else config
     try:
@@ -832,6 +893,11 @@ def _make_episode(
         raise InputError(f"the event model has {n_s} states but the map has {world.n_states}")
     if event_model.n_actions != len(Behaviour):
         raise InputError(f"the event model must have {len(Behaviour)} actions")
+    if event_counts is not None and event_counts.shape != (event_model.n_actions, n_s):
+        raise InputError(
+            f"the event counts are for {event_counts.shape} (actions, states), the model has "
+            f"{(event_model.n_actions, n_s)}"
+        )
     alpha_t, p_actions = _policy_arrays(policy_vectors, policy_actions, n_s, len(Behaviour))
     max_ticks = config.max_ticks if max_ticks is None else int(max_ticks)
     if max_ticks < 1:
@@ -866,6 +932,7 @@ def _make_episode(
         particles=particles,
         policy=policy,
         rl=rl,
+        events=_event_count_arrays(event_counts),
         loop=LoopArgs(cs, int(event_model.goal), max_ticks),
         streams=streams,
         rec_int=np.zeros((n_rec, 6), dtype=np.int64),
@@ -892,6 +959,7 @@ def run_episode(
     learn: bool = True,
     record: bool = False,
     initial_belief: np.ndarray | None = None,
+    event_counts: EventCounts | None = None,
 ) -> EpisodeResult:
     """One episode of the two-layer controller, from ``start_pose`` until the true state is
     the goal or ``max_ticks`` (default ``config.max_ticks``) ticks.
@@ -915,6 +983,8 @@ def run_episode(
         initial_belief: (S,) the tracker's start belief before the first observation
             (default: ``config.start_confidence`` on the start pose's true state, the rest
             spread evenly).
+        event_counts: when given, the tracker's events of the episode are added to it
+            (:class:`EventCountArrays`; :mod:`twolayer.arch.adapt`).
 
     Raises:
         InputError: inconsistent inputs (shapes, a pose in an obstacle, an unknown low level).
@@ -934,6 +1004,7 @@ def run_episode(
         learn,
         record,
         initial_belief,
+        event_counts,
     )
     if not ep.finished:
         ep.advance(False, record)

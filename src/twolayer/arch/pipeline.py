@@ -53,6 +53,7 @@ from typing import Any
 
 import numpy as np
 
+from twolayer.arch.adapt import AdaptConfig, EventCounts
 from twolayer.arch.behaviours import hand_prior_tables
 from twolayer.arch.collect import CollectConfig, collect, save_runs
 from twolayer.arch.config import CoderConfig, ControllerConfig, TrackerKind
@@ -176,6 +177,8 @@ class PipelineConfig:
         collect, estimate, plan, train, evaluate: the stages' settings (``collect.seed`` is
             replaced by ``seed``).
         controller: the core's configuration (coder, hand-coded behaviours, tracker, Q).
+        adapt: whether the top layer re-estimates its model during a sequence of trials
+            (:mod:`twolayer.arch.adapt`; off by default, as in the paper's experiments).
     """
 
     map: str = "default"
@@ -186,6 +189,7 @@ class PipelineConfig:
     train: TrainConfig = field(default_factory=TrainConfig)
     evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
+    adapt: AdaptConfig = field(default_factory=AdaptConfig)
 
     @classmethod
     def default(cls, map: str = "default", seed: int = 0) -> PipelineConfig:
@@ -228,7 +232,13 @@ class PipelineConfig:
         )
 
 
-PROFILES = ("default", "paper")
+ADAPT_EVERY = 5
+"""K of the ``adaptive`` profile: the model is re-estimated before trials 5, 10 and 15 of a
+20-trial sequence (docs/learning.md)."""
+ADAPT_QUICK_EVERY = 2
+"""The same with ``quick`` (4-trial sequences)."""
+
+PROFILES = ("default", "paper", "adaptive")
 """The names :func:`profile_config` knows."""
 
 
@@ -236,9 +246,15 @@ def profile_config(
     name: str, map: str = "default", seed: int = 0, *, quick: bool = False
 ) -> PipelineConfig:
     """The pipeline configuration of a profile: ``"default"`` (the best measured system,
-    :meth:`PipelineConfig.default`) or ``"paper"`` (:meth:`PipelineConfig.paper`)."""
+    :meth:`PipelineConfig.default`), ``"paper"`` (:meth:`PipelineConfig.paper`) or
+    ``"adaptive"`` (the default system whose top layer re-estimates its model and re-plans
+    every :data:`ADAPT_EVERY` trials of a sequence, :mod:`twolayer.arch.adapt`)."""
     if name == "default":
         return PipelineConfig.quick(map, seed) if quick else PipelineConfig.default(map, seed)
+    if name == "adaptive":
+        base = profile_config("default", map, seed, quick=quick)
+        every = ADAPT_QUICK_EVERY if quick else ADAPT_EVERY
+        return dataclasses.replace(base, adapt=AdaptConfig(every=every))
     if name == "paper":
         return PipelineConfig.paper(map, seed, quick=quick)
     raise InputError(f"unknown profile {name!r}; choose one of {', '.join(PROFILES)}")
@@ -257,6 +273,9 @@ class Controller:
     low_level: str
     q_tables: QTables | None = None
     config: ControllerConfig | None = None
+    event_counts: EventCounts | None = None
+    """When given, every episode adds the tracker's events to it (the top layer's
+    re-estimation, :mod:`twolayer.arch.adapt`)."""
 
     def __post_init__(self) -> None:
         if self.low_level not in LOW_LEVELS:
@@ -295,6 +314,7 @@ class Controller:
             max_ticks=max_ticks,
             learn=learn,
             record=record,
+            event_counts=self.event_counts,
         )
 
 

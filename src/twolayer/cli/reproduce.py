@@ -48,7 +48,8 @@ def register(groups: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--profile",
         default="default",
-        help="the system: default (the best measured) or paper (as published); default: default",
+        help="the system: default (the best measured), paper (as published) or adaptive "
+        "(default, its model re-estimated and re-planned every 5 trials); default: default",
     )
     p.add_argument(
         "--smooth", type=at_least(0), default=0, help="moving mean over N points in the figures"

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+from twolayer.arch.adapt import ModelAdapter
 from twolayer.arch.collect import atomic_output
 from twolayer.arch.config import ControllerConfig
 from twolayer.arch.pipeline import (
@@ -89,6 +90,8 @@ class Architecture:
         controller: the controller configuration (with the model's coder).
         q_tables: the trained RL tables (None for the hand-coded system's tasks); a task
             works on a copy.
+        adapter: with the top layer's adaptation on, what a sequence re-estimates and
+            re-plans from (:mod:`twolayer.arch.adapt`); None when the model is fixed.
     """
 
     seed: int
@@ -96,6 +99,7 @@ class Architecture:
     policy: AlphaVectorPolicy
     controller: ControllerConfig
     q_tables: QTables | None
+    adapter: ModelAdapter | None = None
 
     def without_tables(self) -> Architecture:
         return dataclasses.replace(self, q_tables=None)
@@ -189,6 +193,12 @@ def run_task(
         tables: QTables | None = arch.q_tables.copy()
     else:
         tables = None
+    if arch.adapter is not None:
+        from twolayer.pomdp.solvers import solver_names
+
+        solver_names()  # registers the solvers the re-plans look up (see build_architecture)
+        if task.steps[0] != 0:
+            raise InputError(f"{task.key}: an adapting top layer runs whole sequences")
     controller = Controller(arch.event_model, arch.policy, task.system, tables, ctl)
     results = run_sequence(
         world,
@@ -196,6 +206,7 @@ def run_task(
         [c.steps[k].faults for k in task.steps],
         trial,
         seeds=[trial_seed(task.seed, k) for k in task.steps],
+        adapter=arch.adapter,
     )
     rows = tuple(
         (k, float(c.steps[k].level), r.metrics.as_dict())
@@ -359,7 +370,12 @@ def load_architecture(out: Path, config: PipelineConfig) -> Architecture:
     """The architecture of ``config.seed`` from its folder."""
     folder = seed_folder(out, config.seed)
     model, policy, ctl = load_inputs(folder, config)
-    return Architecture(config.seed, model.event_model(), policy, ctl, load_qtables(folder))
+    adapter = None
+    if config.adapt.on:
+        adapter = ModelAdapter(model, config.estimate, config.plan, config.adapt.every)
+    return Architecture(
+        config.seed, model.event_model(), policy, ctl, load_qtables(folder), adapter
+    )
 
 
 @dataclass(frozen=True)

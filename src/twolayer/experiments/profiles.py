@@ -91,6 +91,13 @@ register_profile(
     _pipeline_profile("default", "the package's best measured system (PipelineConfig.default)")
 )
 register_profile(
+    _pipeline_profile(
+        "adaptive",
+        "the default system whose top layer re-estimates its event model from the tracker's "
+        "events and re-plans every 5 trials of a sequence (twolayer.arch.adapt)",
+    )
+)
+register_profile(
     Profile(
         "paper",
         full=lambda map, seed: PipelineConfig.paper(map=map, seed=seed),

@@ -234,7 +234,12 @@ def reproduce(
         try:
             store.start_run(argv, executor.workers, scheduler)
             conditions = [c for n in experiments for c in EXPERIMENTS[n].conditions(quick)]
-            tasks = tasks_of(conditions, list(range(first_seed, first_seed + seeds)))
+            adapting = p.pipeline(map, first_seed, quick=quick).adapt.on
+            tasks = tasks_of(
+                conditions,
+                list(range(first_seed, first_seed + seeds)),
+                hand_sequences=adapting,
+            )
             summary = run_sweep(
                 out,
                 store,

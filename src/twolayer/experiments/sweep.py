@@ -110,14 +110,17 @@ class Task:
         return w
 
 
-def tasks_of(conditions: list[Condition], seeds: list[int]) -> list[Task]:
+def tasks_of(
+    conditions: list[Condition], seeds: list[int], *, hand_sequences: bool = False
+) -> list[Task]:
     """Every task of ``conditions`` for ``seeds`` (RL: one per sequence; hand-coded: one per
-    trial)."""
+    trial, or one per sequence with ``hand_sequences``: when the top layer adapts, the
+    hand-coded system's trials depend on the ones before them too)."""
     out = []
     for seed in seeds:
         for c in conditions:
             for system in c.systems:
-                if system == "rl":
+                if system == "rl" or hand_sequences:
                     out.append(Task(c, system, seed, tuple(range(len(c.steps)))))
                 else:
                     out.extend(Task(c, system, seed, (k,)) for k in range(len(c.steps)))

@@ -19,6 +19,7 @@ hand-coded controller from the same start poses, written to ``metrics.json``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
@@ -28,6 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from twolayer.arch.adapt import ModelAdapter
 from twolayer.arch.collect import atomic_output
 from twolayer.arch.pipeline import (
     FILES,
@@ -166,6 +168,7 @@ def run_sequence(
     *,
     seeds: Sequence[int | np.random.SeedSequence],
     on_trial: Callable[[int, TrialResult], None] | None = None,
+    adapter: ModelAdapter | None = None,
 ) -> list[TrialResult]:
     """Trials one after the other, trial ``k`` under ``faults[k]`` with stream ``seeds[k]``.
 
@@ -174,11 +177,23 @@ def run_sequence(
     paper's continuous learning. The caller passes a copy when the tables must be kept.
     ``on_trial(k, result)`` is called after each trial (with the tables as they are then).
     The seeds are not consumed: a ``SeedSequence`` passed again gives the same trial.
+
+    With an ``adapter`` the top layer adapts (:mod:`twolayer.arch.adapt`): the sequence
+    counts the tracker's events from its first trial on, and before every trial the adapter
+    says is due the controller goes on with the model re-estimated from them and the policy
+    solved again on it.
     """
     if len(faults) != len(seeds):
         raise InputError(f"{len(faults)} fault settings for {len(seeds)} trial seeds")
+    if adapter is not None:
+        controller = dataclasses.replace(controller, event_counts=adapter.fresh_counts())
     results = []
     for k, (f, seed) in enumerate(zip(faults, seeds, strict=True)):
+        if adapter is not None and adapter.due(k) and controller.event_counts is not None:
+            model, policy = adapter.replan(controller.event_counts)
+            controller = dataclasses.replace(
+                controller, event_model=model.event_model(), policy=policy
+            )
         result = run_trial(world, controller, config, seed=_fresh(seed), faults=f)
         if on_trial is not None:
             on_trial(k, result)
