@@ -216,3 +216,18 @@ def test_report_redraws_everything_from_the_database_alone(tmp_path: Path) -> No
     report = (out / "report.md").read_text()
     assert "the hand-coded failures come from the bump threshold" in report
     assert "![threshold](threshold.png)" in report
+
+
+@pytest.mark.slow
+def test_the_adaptive_profile_runs_every_sequence_as_one_task(tmp_path: Path) -> None:
+    out = tmp_path / "adaptive"
+    args = ["reproduce", "fig4", "--quick", "--seeds", "1", "--profile", "adaptive"]
+    assert main([*args, "--no-progress", "-o", str(out)]) == 0
+    with open_store(out / DB_NAME) as st:
+        keys = sorted(t["key"] for t in st.tasks() if t["kind"] == "trials")
+        rows = st.trials()
+    assert keys == [
+        f"fig4/{c}/{s}/seed=0/0-3" for c in ("control", "mild", "severe") for s in ("hand", "rl")
+    ]
+    assert len([r for r in rows if r.experiment == "fig4"]) == 24
+    assert "profile `adaptive`" in (out / "report.md").read_text()

@@ -111,8 +111,13 @@ def test_each_profile_has_its_own_configuration_hash() -> None:
     assert paper.controller == expected.controller and paper.plan == expected.plan
     hashes = {
         configuration(name, "default", quick)["hash"]
-        for name in ("default", "paper")
+        for name in ("default", "paper", "adaptive")
         for quick in (False, True)
     }
-    assert len(hashes) == 4
+    assert len(hashes) == 6
+    adaptive = get_profile("adaptive").pipeline("default", 3, quick=False)
+    assert (
+        adaptive.adapt.every == 5
+        and not get_profile("default").pipeline("default", 3, quick=False).adapt.on
+    )
     assert configuration("paper", "default", True) == configuration("paper", "default", True)
