@@ -1,11 +1,11 @@
 """The file readers on many mutated files: the long budget of ``tests/test_fuzz_readers.py``.
 
-Scenario: for each reader (``.POMDP``, ``.alpha``, map TOML, the four ``.npz`` archives),
-``--inputs / 7`` inputs drawn by the suite's strategy (shipped files truncated, with bytes
-flipped, deleted or inserted, lines swapped), each written to a file and read. Prints one
-JSON line per reader: inputs tried, how many loaded, how many raised InputError (and how many
-of those named a line), and every other exception (a bug), with its type and message and
-the number of inputs that raised it; then a total line.
+Scenario: for each reader (``.POMDP``, ``.alpha``, ``.pg``, map TOML, the four ``.npz``
+archives), ``--inputs / 8`` inputs drawn by the suite's strategy (shipped files truncated,
+with bytes flipped, deleted or inserted, lines swapped), each written to a file and read.
+Prints one JSON line per reader: inputs tried, how many loaded, how many raised InputError
+(and how many of those named a line), and every other exception (a bug), with its type and
+message and the number of inputs that raised it; then a total line.
 
     python benchmarks/fuzz_readers.py [--inputs 100000] [--seed 0]
 """

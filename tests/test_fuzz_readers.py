@@ -3,9 +3,10 @@ input either loads or raises :class:`~twolayer.errors.InputError` naming the fil
 the line formats, the line, when the error is about the text rather than the model).
 
 Readers: ``.POMDP`` (:func:`twolayer.pomdp.io.read_pomdp`), ``.alpha``
-(:func:`~twolayer.pomdp.io.read_alpha`; ``.pg`` files are only written), map TOML
-(:func:`twolayer.sim.load_map`) and the four ``.npz`` archives (``load_npz``, ``load_runs``,
-``QTables.load``, ``load_model``'s ``dwell.npz``). This suite runs a short budget;
+(:func:`~twolayer.pomdp.io.read_alpha`), ``.pg`` (:func:`~twolayer.pomdp.io.read_pg`, on its
+own: every error of it names a line), map TOML (:func:`twolayer.sim.load_map`) and the four
+``.npz`` archives (``load_npz``, ``load_runs``, ``QTables.load``, ``load_model``'s
+``dwell.npz``). This suite runs a short budget;
 ``benchmarks/fuzz_readers.py`` runs the same check on 10^5 inputs and reports what it found.
 """
 
@@ -30,6 +31,8 @@ DATA = ROOT / "data" / "pomdp"
 MAPS = ROOT / "src" / "twolayer" / "sim" / "maps"
 
 POMDP_FILES = ("tiger.95.POMDP", "4x3.95.POMDP", "cheese.95.POMDP", "1d.noisy.POMDP")
+PG_FILES = ("tiger.95.incprune.pg", "paint.95.h6.incprune.pg", "cheese.95.h4.witness.pg")
+"""Policy graphs written by ``twolayer pomdp solve`` (how, in ``data/pomdp/SOURCES.md``)."""
 
 
 @functools.cache
@@ -78,6 +81,12 @@ def _read_alpha(path: Path) -> Any:
     return read_alpha(path)
 
 
+def _read_pg(path: Path) -> Any:
+    from twolayer.pomdp.io import read_pg
+
+    return read_pg(path)
+
+
 def _read_map(path: Path) -> Any:
     from twolayer.sim import load_map
 
@@ -123,6 +132,7 @@ READERS: dict[str, tuple[Callable[[Path], Any], str, Callable[[], list[bytes]]]]
         ".alpha",
         lambda: [_text(DATA / "ejs1.initial.alpha"), _text(DATA / "ejs4.initial.alpha")],
     ),
+    "pg": (_read_pg, ".pg", lambda: [_text(DATA / n) for n in PG_FILES]),
     "map": (_read_map, ".toml", lambda: [_text(p) for p in sorted(MAPS.glob("*.toml"))]),
     "npz-model": (_load_npz, ".npz", lambda: [_npz_samples()["tiger.npz"]]),
     "npz-runs": (_load_runs, ".npz", lambda: [_npz_samples()["runs.npz"]]),
@@ -131,7 +141,10 @@ READERS: dict[str, tuple[Callable[[Path], Any], str, Callable[[], list[bytes]]]]
 }
 """Reader name: (reader of a path, file suffix, the shipped or written files to mutate)."""
 
-LINE_FORMATS = ("pomdp", "alpha", "map")
+LINE_FORMATS = ("pomdp", "alpha", "pg", "map")
+
+ALWAYS_LINED = ("pg",)
+"""Readers whose every InputError names the line (the file has no other kind of error)."""
 
 _TOKENS = [b"", b" ", b"\n", b":", b"*", b"#", b"=", b"[", b"]", b'"', b"0", b"1", b"-1"]
 _TOKENS += [b"0.5", b"1e999", b"nan", b"inf", b"-", b".", b"states:", b"T:", b"uniform"]
@@ -174,6 +187,7 @@ def check(name: str, data: bytes, folder: Path) -> InputError | None:
             reader(path)
     except InputError as exc:
         assert exc.path is not None or str(path) in str(exc), f"{name}: {exc} names no file"
+        assert exc.line is not None or name not in ALWAYS_LINED, f"{name}: {exc} names no line"
         return exc
     return None
 
@@ -204,6 +218,10 @@ def test_mutated_pomdp_files_load_or_raise_an_input_error() -> None:
 
 def test_mutated_alpha_files_load_or_raise_an_input_error() -> None:
     _fuzz("alpha")
+
+
+def test_mutated_pg_files_load_or_raise_an_input_error_with_its_line() -> None:
+    _fuzz("pg")
 
 
 def test_mutated_map_files_load_or_raise_an_input_error() -> None:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from twolayer.cli import main
-from twolayer.pomdp.io import read_alpha, read_policy, read_pomdp
+from twolayer.pomdp.io import read_alpha, read_pg, read_policy, read_pomdp
 
 TIGER = """\
 discount: 0.95
@@ -127,6 +127,19 @@ def test_exact_solve_with_a_horizon_writes_a_policy_graph(
     lines = Path("tiger.95.pg").read_text().splitlines()
     assert len(lines) == result["vectors"]
     assert all(len(line.split()) == 2 + 2 for line in lines)  # node, action, 2 observations
+    graph = read_pg("tiger.95.pg", read_alpha("tiger.95.alpha"))
+    assert graph.successors.shape == (result["vectors"], 2)
+
+
+def test_simulate_and_convert_refuse_a_pg_file_and_ask_for_its_policy(
+    tiger: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    Path("p.pg").write_text("0 0 0 0\n")
+    for argv in (("simulate", str(tiger), "p.pg"), ("convert", "p.pg", "p.alpha")):
+        code, _, err = run(capsys, "pomdp", *argv)
+        assert code == 2 and err.startswith("twolayer: error: p.pg: a .pg file holds")
+        assert "no alpha vectors" in err and len(err.strip().splitlines()) == 1
+    assert not Path("p.alpha").exists()
 
 
 def test_simulate_is_reproducible_and_takes_runs_steps_and_seed(

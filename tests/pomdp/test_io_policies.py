@@ -122,6 +122,17 @@ def test_the_format_comes_from_the_suffix_in_any_case_and_else_from_the_content(
         write_policy(policy, tmp_path / "p.txt")
 
 
+def test_a_pg_file_is_refused_as_a_policy_because_it_has_no_vectors(tmp_path: Path) -> None:
+    (tmp_path / "p.PG").write_text("0 1 0 0\n")
+    with pytest.raises(InputError) as err:
+        read_policy(tmp_path / "p.PG")
+    assert err.value.path == str(tmp_path / "p.PG")
+    assert "no alpha vectors" in err.value.message and ".alpha" in err.value.message
+    with pytest.raises(InputError, match="a policy alone has no successors"):
+        write_policy(AlphaVectorPolicy([[1.0, 2.0]], [1]), tmp_path / "q.pg")
+    assert not (tmp_path / "q.pg").exists()
+
+
 def test_large_models_get_the_binary_format_by_default() -> None:
     assert default_policy_suffix(2_000) == ".alpha"
     assert default_policy_suffix(2_001) == ".npz"

@@ -5,7 +5,8 @@ and writes its policy (and ``PREFIX.pg`` when the solver gives a policy graph); 
 evaluates a policy by Monte-Carlo runs; ``convert`` translates a model between the
 ``.POMDP`` text format (``.POMDP``/``.pomdp``, optionally ``.gz``) and the ``.npz`` archive,
 or a policy between ``.alpha`` (pomdp-solve), ``.policy`` (APPL's XML, pomdpsol's output)
-and ``.npz``. Formats are chosen by the file names' suffixes. Bad input is an
+and ``.npz`` (a ``.pg`` holds no vectors, so ``simulate`` and ``convert`` refuse one and ask
+for the policy written with it). Formats are chosen by the file names' suffixes. Bad input is an
 :class:`~twolayer.errors.InputError`, which :func:`twolayer.cli.main` prints on one line with
 exit code 2.
 
@@ -240,7 +241,7 @@ def _is_policy_file(path: str) -> bool:
     from twolayer.pomdp.io.npz import is_policy_npz
 
     lower = path.lower()
-    if lower.endswith((".alpha", ".policy")):
+    if lower.endswith((".alpha", ".policy", ".pg")):  # read_policy refuses a .pg, saying why
         return True
     return lower.endswith(".npz") and Path(path).is_file() and is_policy_npz(path)
 

@@ -5,14 +5,23 @@
 * ``.npz`` (the model's arrays, dense or sparse): :func:`save_npz`, :func:`load_npz`;
   :func:`read_pomdp` reads these too.
 * ``.alpha`` and ``.pg`` (pomdp-solve's policy files): :func:`read_alpha`,
-  :func:`write_alpha`, :func:`write_pg`.
+  :func:`write_alpha`, :func:`read_pg` (a ``.pg`` has no vectors: alone it gives
+  :class:`PGNodes`, with the ``.alpha`` policy a :class:`~twolayer.pomdp.PolicyGraph`),
+  :func:`write_pg`.
 * ``.policy`` (APPL's XML, pomdpsol's output): :func:`read_appl_policy`,
   :func:`write_appl_policy`; a policy ``.npz``: :func:`save_policy_npz`,
   :func:`load_policy_npz`; any of the three by suffix: :func:`read_policy`,
-  :func:`write_policy`.
+  :func:`write_policy` (which refuse a ``.pg``: it is no policy on its own).
 """
 
-from twolayer.pomdp.io.alpha import read_alpha, write_alpha, write_pg
+from twolayer.pomdp.io.alpha import (
+    PGFormatError,
+    PGNodes,
+    read_alpha,
+    read_pg,
+    write_alpha,
+    write_pg,
+)
 from twolayer.pomdp.io.appl import read_appl_policy, write_appl_policy
 from twolayer.pomdp.io.cassandra import (
     NormalisedRow,
@@ -35,6 +44,8 @@ from twolayer.pomdp.io.policies import (
 __all__ = [
     "POLICY_SUFFIXES",
     "NormalisedRow",
+    "PGFormatError",
+    "PGNodes",
     "POMDPFormatError",
     "ProbabilityNormalisedWarning",
     "default_policy_suffix",
@@ -45,6 +56,7 @@ __all__ = [
     "policy_suffix",
     "read_alpha",
     "read_appl_policy",
+    "read_pg",
     "read_policy",
     "read_pomdp",
     "save_npz",

@@ -2,11 +2,13 @@
 
 :func:`read_policy` and :func:`write_policy` pick the format from the file name's suffix (any
 case); a file whose suffix names none of them is read by its content (an XML declaration, a
-zip archive, else ``.alpha`` text). :func:`default_policy_suffix` is the format
-``twolayer pomdp solve`` writes when the user names none: ``.alpha`` up to
-:data:`COMPACT_ABOVE` states, the binary ``.npz`` above (the text formats spend about 19
-characters on each float64 and are written at a few million values per second; the
-``.npz`` spends 8 bytes and is written at the disk's speed).
+zip archive, else ``.alpha`` text). Both refuse a ``.pg`` file, on one line: it holds a
+policy graph's actions and successors but no alpha vectors, so it is no policy on its own
+(:func:`~twolayer.pomdp.io.alpha.read_pg` reads it, with the policy it goes with).
+:func:`default_policy_suffix` is the format ``twolayer pomdp solve`` writes when the user
+names none: ``.alpha`` up to :data:`COMPACT_ABOVE` states, the binary ``.npz`` above (the
+text formats spend about 19 characters on each float64 and are written at a few million
+values per second; the ``.npz`` spends 8 bytes and is written at the disk's speed).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from twolayer.pomdp.policy import AlphaVectorPolicy
 
 __all__ = [
     "COMPACT_ABOVE",
+    "GRAPH_SUFFIX",
     "POLICY_SUFFIXES",
     "default_policy_suffix",
     "policy_suffix",
@@ -30,6 +33,9 @@ __all__ = [
 
 POLICY_SUFFIXES = (".alpha", ".policy", ".npz")
 """The policy formats, by file-name suffix."""
+
+GRAPH_SUFFIX = ".pg"
+"""pomdp-solve's policy-graph file: no policy on its own (it has no vectors)."""
 
 COMPACT_ABOVE = 2_000
 """Models with more states than this get their policy written as ``.npz`` by default (the
@@ -57,8 +63,20 @@ def _sniff(path: Path) -> str:
     return ".alpha"
 
 
+def _refuse_graph(path: str | Path, why: str) -> None:
+    """An InputError saying ``why`` if ``path`` names a ``.pg`` file."""
+    if str(path).lower().endswith(GRAPH_SUFFIX):
+        raise InputError(why, path=str(path))
+
+
 def read_policy(path: str | Path) -> AlphaVectorPolicy:
-    """The policy in ``path``, in the format its suffix names (else its content shows)."""
+    """The policy in ``path``, in the format its suffix names (else its content shows); a
+    ``.pg`` file is an InputError (see :func:`~twolayer.pomdp.io.alpha.read_pg`)."""
+    _refuse_graph(
+        path,
+        "a .pg file holds a policy graph's actions and successors but no alpha vectors, so it "
+        "is not a policy on its own; give the .alpha, .policy or .npz policy written with it",
+    )
     path = Path(path)
     kind = policy_suffix(path) or _sniff(path)
     if kind == ".npz":
@@ -70,7 +88,13 @@ def read_policy(path: str | Path) -> AlphaVectorPolicy:
 
 def write_policy(policy: AlphaVectorPolicy, path: str | Path, *, model: str = "") -> None:
     """Write ``policy`` to ``path`` in the format its suffix names; ``model`` is the model's
-    file name, recorded by the ``.policy`` format."""
+    file name, recorded by the ``.policy`` format. A ``.pg`` is an InputError (a policy has
+    no successors; :func:`~twolayer.pomdp.io.alpha.write_pg` writes a solver's graph)."""
+    _refuse_graph(
+        path,
+        "a .pg file holds a policy graph, and a policy alone has no successors; write the "
+        f"policy as {', '.join(POLICY_SUFFIXES)} (a solver's graph goes to .pg with write_pg)",
+    )
     kind = policy_suffix(path)
     if kind == ".npz":
         save_policy_npz(policy, path)
