@@ -25,9 +25,8 @@ FAULTS = [Faults(), Faults.right_motor(2), Faults.right_motor(2)]
 SEEDS = [trial_seed(5, k) for k in range(len(FAULTS))]
 
 
-@pytest.fixture(scope="module")
-def arch(tmp_path_factory: pytest.TempPathFactory, world) -> Architecture:
-    out = tmp_path_factory.mktemp("arch")
+def _built(out, world):
+    """Seed 5's tiny architecture built into ``out``'s seed folder: (folder, config)."""
     cfg = tiny_pipeline(5)
     result = build_architecture(cfg, world, world_digest(world))
     folder = seed_folder(out, 5)
@@ -35,6 +34,18 @@ def arch(tmp_path_factory: pytest.TempPathFactory, world) -> Architecture:
     for role, data in result.files.items():
         (folder / FILES[role]).write_bytes(data)
     assert len(result.train) == cfg.train.passes
+    return folder, cfg
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory: pytest.TempPathFactory, world):
+    out = tmp_path_factory.mktemp("arch")
+    return out, *_built(out, world)
+
+
+@pytest.fixture(scope="module")
+def arch(built) -> Architecture:
+    out, _, cfg = built
     return load_architecture(out, cfg)
 
 
@@ -103,20 +114,14 @@ def test_a_sequence_needs_one_seed_per_trial(arch, world) -> None:
 
 
 @pytest.fixture(scope="module")
-def adapting(arch, tmp_path_factory: pytest.TempPathFactory, world):
+def adapting(arch, built):
     """The tiny architecture with a top layer that re-estimates after every trial."""
     import dataclasses
 
     from twolayer.arch.adapt import ModelAdapter
     from twolayer.arch.pipeline import load_inputs
 
-    out = tmp_path_factory.mktemp("adapting")
-    cfg = tiny_pipeline(5)
-    result = build_architecture(cfg, world, world_digest(world))
-    folder = seed_folder(out, 5)
-    folder.mkdir(parents=True)
-    for role, data in result.files.items():
-        (folder / FILES[role]).write_bytes(data)
+    _, folder, cfg = built
     model = load_inputs(folder, cfg)[0]
     adapter = ModelAdapter(model, cfg.estimate, cfg.plan, every=1)
     return dataclasses.replace(arch, adapter=adapter), model
