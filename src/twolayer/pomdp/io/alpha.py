@@ -146,6 +146,19 @@ def _count(word: str, digits: int) -> int | None:
     return None
 
 
+def _required_count(word: str, digits: int, what: str, path: str, line: int) -> int:
+    """``word`` as a non-negative integer of at most ``digits`` digits, or a
+    :class:`PGFormatError` naming ``what`` and the line."""
+    value = _count(word, digits)
+    if value is None:
+        raise PGFormatError(
+            f"{what} must be a non-negative integer (at most {digits} digits), found {word!r}",
+            path=path,
+            line=line,
+        )
+    return value
+
+
 def _parse_pg(text: str, path: str) -> tuple[PGNodes, list[int]]:
     """The nodes in ``text`` and the line of each."""
     lines = [
@@ -167,14 +180,7 @@ def _parse_pg(text: str, path: str) -> tuple[PGNodes, list[int]]:
                 path=path,
                 line=no,
             )
-        node = _count(words[0], _MAX_ID_DIGITS)
-        if node is None:
-            raise PGFormatError(
-                f"the node id must be a non-negative integer (at most {_MAX_ID_DIGITS} digits), "
-                f"found {words[0]!r}",
-                path=path,
-                line=no,
-            )
+        node = _required_count(words[0], _MAX_ID_DIGITS, "the node id", path, no)
         if node in row_of:
             raise PGFormatError(
                 f"duplicate node id {node} (also on line {lines[row_of[node]][0]})",
@@ -187,14 +193,7 @@ def _parse_pg(text: str, path: str) -> tuple[PGNodes, list[int]]:
                 path=path,
                 line=no,
             )
-        action = _count(words[1], _MAX_ACTION_DIGITS)
-        if action is None:
-            raise PGFormatError(
-                f"the action must be a non-negative integer (at most {_MAX_ACTION_DIGITS} "
-                f"digits), found {words[1]!r}",
-                path=path,
-                line=no,
-            )
+        action = _required_count(words[1], _MAX_ACTION_DIGITS, "the action", path, no)
         if len(words) != len(first_words):
             raise PGFormatError(
                 f"{len(words) - 2} successors, but the first node (line {first_no}) has "
