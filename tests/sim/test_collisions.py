@@ -68,8 +68,12 @@ def test_driving_head_on_into_a_wall_stops_at_the_old_pose_with_bump() -> None:
     assert result.bump
     assert result.pose == previous
     assert 400.0 - RING_RADIUS_MM - 6.0 < result.pose[0] < 400.0 - RING_RADIUS_MM
-    # pushing on changes nothing
+    # pushing on changes nothing, and the held wheels stall: the encoders count nothing
+    assert sim.encoder_speeds == (0, 0)
     assert sim.step(10, 10).pose == previous
+    assert sim.encoder_speeds == (0, 0)
+    sim.step(-10, -10)  # free again
+    assert sim.encoder_speeds == (-10, -10)
 
 
 def test_backing_into_a_wall_restores_the_old_pose() -> None:
@@ -96,6 +100,7 @@ def test_a_side_hit_slides_along_the_wall_and_keeps_the_new_heading() -> None:
         if result.bump:
             break
     assert result.bump
+    assert sim.encoder_speeds == (9, 10)  # sliding, the wheels turn
     x, y, theta = result.pose
     assert theta == pytest.approx(before[2] + 0.01, abs=1e-12)  # two half-turns of 1/200
     assert x > before[0]  # it slid along the wall

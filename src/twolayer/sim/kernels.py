@@ -24,7 +24,8 @@ The kernels take few arguments (each one costs time on every call from Python):
   state grid), the 8 readings of the last tick [raw units], the 8 noise-free readings at the
   pose and a flag that they are valid (offsets ``S_*``; a state built or edited by hand must
   have the flag 0), then the left and right speeds the wheels ran at in the last tick, after
-  the actuator faults [speed units]: what the wheel encoders count (:data:`S_WHEEL`);
+  the actuator faults [speed units]: what the wheel encoders count (:data:`S_WHEEL`; 0 when
+  a collision kept the whole pose, the wheels then stall: *assumption*, slip is not modelled);
   ``states`` is (N, STATE_SIZE) for a batch. A tick that leaves the pose
   unchanged (a restored collision, a zero command) reuses the noise-free readings.
 
@@ -639,6 +640,10 @@ def _act(
     theta = state[S_THETA]
     bump = _move(field, model, state, lc, rc, u_turn, u_x, u_y)
     state[S_BUMP] = 1.0 if bump else 0.0
+    if bump and state[S_X] == x and state[S_Y] == y and state[S_THETA] == theta:
+        # held by the obstacle: the wheels stall, the encoders count nothing
+        state[S_WHEEL] = 0.0
+        state[S_WHEEL + 1] = 0.0
     state[S_STATE] = state_of(model, state[S_X], state[S_Y], state[S_THETA])
     fresh = not (
         state[S_RAW_OK] == 1.0 and state[S_X] == x and state[S_Y] == y and state[S_THETA] == theta

@@ -219,8 +219,11 @@ def _step_row(
         )
     else:
         factors = (1.0, 1.0, 1.0)
+    before = state[:3].copy()
     bump = _move(grid, m, state, lc, rc, factors)
     state[S_BUMP] = float(bump)
+    if bump and np.array_equal(state[:3], before):
+        state[S_WHEEL], state[S_WHEEL + 1] = 0, 0  # held: the wheels stall
     state[S_STATE] = state_of(m, float(state[S_X]), float(state[S_Y]), float(state[S_THETA]))
     _sense_row(grid, m, state, rand)
     return bump

@@ -344,7 +344,8 @@ class Simulator(_Core):
     @property
     def encoder_speeds(self) -> tuple[int, int]:
         """The (left, right) speeds the wheels ran at in the last tick, after the actuator
-        faults [speed units]: what the wheel encoders count."""
+        faults [speed units]: what the wheel encoders count; (0, 0) when a collision kept
+        the whole pose (the wheels stall against the obstacle)."""
         return (int(self._state[S_WHEEL]), int(self._state[S_WHEEL + 1]))
 
     def _result(self) -> StepResult:
