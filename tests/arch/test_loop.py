@@ -115,6 +115,11 @@ def _reference_episode(
     trace: list[list[float]] = []
     hand = config.hand
     over = 0
+    # the reward's confirmation: confirmed state, candidate, ticks held, behaviour when the
+    # confirmed state was left, and the stashed (state row, action, next row, trace)
+    confirm = tcfg.confirm_ticks
+    conf, cand, held, pbeh = int(ts[TS_MOST_LIKELY]), -1, 0, -1
+    stashed = None
     runs_on = tables is None or config.rl_run_on
     for _ in range(n):
         streams.ensure()
@@ -150,6 +155,22 @@ def _reference_episode(
             h0 = np.zeros((3, n_s)) if over > 0 and runs_on else None
             b, reward = tracker_step(b, event_model, beh, o, tcfg, ts, hazard=h0)
         changed = int(ts[TS_MOST_LIKELY]) != old_ml
+        stash_now = False
+        if confirm > 0:
+            ml = int(ts[TS_MOST_LIKELY])
+            reward = 0
+            if ml == conf:
+                cand, stashed = -1, None
+            else:
+                if changed:
+                    if cand < 0:
+                        pbeh, stash_now = beh, tables is not None
+                    cand, held = ml, 0
+                else:
+                    held += 1
+                if held >= confirm:
+                    reward = 1 if ml == event_model.expected[pbeh, conf] else -1
+                    conf, cand = ml, -1
         replan = config.replan == "tick" or changed
         run_on = hand.forward_overshoot if beh == 0 else hand.turn_overshoot
         if runs_on and over > 0:
@@ -161,11 +182,28 @@ def _reference_episode(
         new_beh = int(actions[np.argmax(b @ alpha_t)]) if replan else beh
         if tables is not None:
             sn = discretise(readings, qc.bins)
-            r = float(reward) if reward != 0 else -qc.step_cost
-            q_trace_update(
-                tables.q[beh], qs, qa, r, sn, qc.alpha, qc.gamma, qc.trace_decay, reward != 0,
-                trace,
-            )  # fmt: skip
+            if confirm > 0:
+                if stash_now:
+                    stashed = (qs, qa, sn, [list(e) for e in trace])
+                    trace.clear()
+                else:
+                    q_trace_update(
+                        tables.q[beh], qs, qa, -qc.step_cost, sn, qc.alpha, qc.gamma,
+                        qc.trace_decay, False, trace,
+                    )  # fmt: skip
+                if reward != 0 and stashed is not None:
+                    ps, pa, psn, ptrace = stashed
+                    q_trace_update(
+                        tables.q[pbeh], ps, pa, float(reward), psn, qc.alpha, qc.gamma,
+                        qc.trace_decay, qc.terminal_on_reward, ptrace,
+                    )  # fmt: skip
+                    stashed = None
+            else:
+                r = float(reward) if reward != 0 else -qc.step_cost
+                q_trace_update(
+                    tables.q[beh], qs, qa, r, sn, qc.alpha, qc.gamma, qc.trace_decay,
+                    reward != 0, trace,
+                )  # fmt: skip
             qs, qa = sn, choose(tables.q[new_beh, sn], streams.ctl[streams.t], qc.epsilon)
             if new_beh != beh or tables.q[new_beh, sn, qa] < np.max(tables.q[new_beh, sn]):
                 trace.clear()
@@ -194,16 +232,19 @@ def kernels_faults():
         ("rl", "event", "particles", "one-step"),
         ("rl", "event", "particles", "traces"),
         ("hand", "event", "particles", "traces"),
+        ("rl", "event", "particles", "traces+confirm"),
+        ("rl", "event", "event", "traces+confirm"),
+        ("hand", "event", "particles", "confirm"),
     ],
 )
 def test_compiled_loop_equals_the_python_reference(
     world, event_model, policy, low_level, replan, tracker, learner
 ) -> None:
-    # "traces": eligibility traces and a step cost
-    traces = learner == "traces"
+    # "traces": eligibility traces and a step cost; "confirm": rewards confirmed 3 ticks on
+    traces = learner.startswith("traces")
     config = ControllerConfig(
         replan=replan,
-        tracker=TrackerConfig(kind=tracker),
+        tracker=TrackerConfig(kind=tracker, confirm_ticks=3 if "confirm" in learner else 0),
         start_confidence=0.0 if tracker == "event" else 0.9,
     )
     vectors, actions = policy
@@ -238,6 +279,7 @@ def test_compiled_loop_equals_the_python_reference(
     assert np.array_equal(got.rewards, want[:, 3])
     assert np.array_equal(got.observations, want[:, 4])
     assert got.hits == int(np.sum(want[:, 0] == want[:, 1]))
+    assert got.rewarded == int(np.sum(want[:, 3] != 0))
     if tables is not None:
         assert np.allclose(tables.q, ref_tables.q)
         assert not np.array_equal(tables.q, QTables.initial(qc).q)
@@ -444,6 +486,41 @@ def test_the_reward_counts_are_those_of_the_per_tick_records(world, event_model,
     first = int(given[0])
     assert right <= res.rewarded_right <= right + first
     assert 0 < res.rewarded_right <= res.rewarded
+
+
+@pytest.mark.parametrize("low_level", ["hand", "rl"])
+def test_a_confirmed_reward_comes_when_the_new_state_has_held_and_a_flicker_gets_none(
+    world, event_model, policy, low_level
+) -> None:
+    vectors, actions = policy
+    d = 4
+    config = ControllerConfig(tracker=TrackerConfig(confirm_ticks=d))
+    tables = QTables.initial(QConfig(epsilon=0.3)) if low_level == "rl" else None
+    res = run_episode(
+        world, None, event_model, vectors, actions, low_level, tables, config,
+        start_pose=world.sample_pose(21, np.random.default_rng(2)),
+        rng=np.random.default_rng(3), max_ticks=1500, record=True,
+    )  # fmt: skip
+    ml = res.most_likely
+    ticks = np.flatnonzero(res.rewards)
+    changes = int(np.sum(ml[1:] != ml[:-1]))
+    assert 0 < len(ticks) <= changes
+    if low_level == "rl":
+        assert len(ticks) < changes  # exploring from fresh tables flickers: those get none
+    assert res.rewarded == len(ticks)
+    # confirmed state before each reward: the one of the reward before (or the start's)
+    conf = int(ml[0]) if ml[0] == ml[min(d, len(ml) - 1)] else -1
+    for t in ticks:
+        assert t >= d + 1
+        assert np.all(ml[t - d : t + 1] == ml[t]) and ml[t - d - 1] != ml[t]
+        if conf >= 0:
+            # the state left under the behaviour active when it was left
+            left = t - d - 1
+            while ml[left] != conf:
+                left -= 1
+            expected = event_model.expected[res.behaviours[left + 1], conf]
+            assert res.rewards[t] == (1 if ml[t] == expected else -1)
+        conf = int(ml[t])
 
 
 @pytest.mark.parametrize("low_level", ["hand", "rl"])

@@ -313,6 +313,11 @@ class TrackerConfig:
     update_ticks: int = 4
     """The particle tracker updates when the observation or the wheel command changes and at
     least every this many ticks [ticks] (≥ 1; 1 = every tick)."""
+    confirm_ticks: int = 0
+    """The planner's reward for a change of the most-likely state is given once the new state
+    has held this many further ticks (a change back first cancels it, a change on to a third
+    state restarts the count) [ticks] (≥ 0; 0 = at the change, as the paper does). The
+    planner itself acts on the change at once."""
 
     def __post_init__(self) -> None:
         kind = _as_enum("TrackerConfig", "kind", self.kind, TrackerKind)
@@ -326,6 +331,10 @@ class TrackerConfig:
             raise InputError(f"TrackerConfig.particles must be <= {1 << 18}, got {self.particles}")
         if int(self.update_ticks) < 1:
             raise InputError(f"TrackerConfig.update_ticks must be >= 1, got {self.update_ticks}")
+        if int(self.confirm_ticks) != self.confirm_ticks or self.confirm_ticks < 0:
+            raise InputError(
+                f"TrackerConfig.confirm_ticks must be an integer >= 0, got {self.confirm_ticks}"
+            )
         if int(self.particles_per_bin) < 1 or int(self.inject) < 0:
             raise InputError("TrackerConfig needs particles_per_bin >= 1 and inject >= 0")
         if not 0.0 < self.bit_floor < 0.5:

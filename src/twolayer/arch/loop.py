@@ -10,7 +10,10 @@ One tick (:func:`_tick_loop`), in order:
    (:func:`~twolayer.arch.coder.encode_nb`);
 4. the tracker updates the belief and gives the reward: the particle tracker
    (:func:`~twolayer.arch.particles.pf_step_nb`) or the event tracker
-   (:func:`~twolayer.arch.tracker.tracker_step_nb`);
+   (:func:`~twolayer.arch.tracker.tracker_step_nb`); with ``TrackerConfig.confirm_ticks``
+   the reward for a change of the most-likely state waits until the new state has held
+   that many ticks, and then goes to the module that was active when the old state was left
+   (:func:`_confirmed_update_nb`);
 5. the planner picks the behaviour of the next tick, ``actions[argmax_k α_k · b]``;
 6. with the RL low level: the module that acted learns from (s, a, r, s') — only it —
    (:func:`~twolayer.rl.qlearning.q_update_nb`) when learning is on, then the module of the
@@ -102,7 +105,13 @@ _C_PEND, _C_PL, _C_PR, _C_PO = 8, 9, 10, 11
 _C_REWARDS, _C_RIGHT = 12, 13
 # ticks since the most-likely state or the behaviour last changed (the tracker's dwell)
 _C_SEG = 14
-_C_SIZE = 15
+# the reward's confirmation (``TrackerConfig.confirm_ticks``): the confirmed most-likely
+# state, the candidate that left it (-1: none) and the ticks it has held, the behaviour that
+# was active when the confirmed state was left, and whether that module's last pair (state
+# row, action, next row) waits for the reward in the stashed trace
+_C_CONF, _C_CAND, _C_HELD, _C_PBEH = 15, 16, 17, 18
+_C_STASH, _C_PS, _C_PA, _C_PSN = 19, 20, 21, 22
+_C_SIZE = 23
 # kernel status
 _ST_BLOCK, _ST_EVENT, _ST_GOAL, _ST_TIMEOUT = 0, 1, 2, 3
 
@@ -250,6 +259,8 @@ class TrackerArrays(NamedTuple):
     """T split into a floor and a sparse rest, for the prediction."""
     oracle: bool
     """Whether the belief is the true state (``TrackerKind.ORACLE``)."""
+    confirm: int
+    """Ticks a new most-likely state must hold before its reward (``confirm_ticks``)."""
 
 
 class ParticleArrays(NamedTuple):
@@ -328,6 +339,12 @@ class RLArrays(NamedTuple):
     """(TRACE_SIZE,): their eligibilities."""
     tr_n: np.ndarray
     """(1,) int64: the live entries of the trace."""
+    ps_s: np.ndarray
+    """(TRACE_SIZE,) int64: the stashed trace's states (the module whose reward waits for
+    its confirmation); ``ps_a``, ``ps_e``, ``ps_n`` as ``tr_*``."""
+    ps_a: np.ndarray
+    ps_e: np.ndarray
+    ps_n: np.ndarray
 
 
 class EventCountArrays(NamedTuple):
@@ -387,6 +404,42 @@ def _policy_nb(
 def _choose_nb(belief: np.ndarray, policy: PolicyArrays) -> int:
     """The planner's behaviour for ``belief``."""
     return _policy_nb(belief, policy.alpha_t, policy.actions, policy.acc)
+
+
+@njit(cache=True)
+def _confirmed_update_nb(
+    rl: RLArrays, cs: np.ndarray, beh: int, qa: int, s_next: int, reward: int, stash: bool
+) -> None:
+    """The learning step of a tick when the planner's rewards wait for their confirmation.
+
+    When the most-likely state has just left the confirmed one (``stash``), the active
+    module's task ends: its trace and last pair (``cs[_C_QS]``, ``qa``) are stashed
+    unchanged and the live trace is cut; otherwise the module learns from the step cost.
+    A confirmed ``reward`` then updates the stashed trace's module (``cs[_C_PBEH]``) as the
+    tick of the change would have (a cancelled change drops the stash)."""
+    if stash:
+        n = rl.tr_n[0]
+        for i in range(n):
+            rl.ps_s[i] = rl.tr_s[i]
+            rl.ps_a[i] = rl.tr_a[i]
+            rl.ps_e[i] = rl.tr_e[i]
+        rl.ps_n[0] = n
+        rl.tr_n[0] = 0
+        cs[_C_STASH] = 1
+        cs[_C_PS] = cs[_C_QS]
+        cs[_C_PA] = qa
+        cs[_C_PSN] = s_next
+    else:
+        q_trace_update_nb(
+            rl.q[beh], cs[_C_QS], qa, -rl.step_cost, s_next, rl.alpha, rl.gamma,
+            rl.trace_decay, False, rl.tr_s, rl.tr_a, rl.tr_e, rl.tr_n,
+        )  # fmt: skip
+    if reward != 0 and cs[_C_STASH] == 1:
+        q_trace_update_nb(
+            rl.q[cs[_C_PBEH]], cs[_C_PS], cs[_C_PA], float(reward), cs[_C_PSN], rl.alpha,
+            rl.gamma, rl.trace_decay, rl.terminal_on_reward, rl.ps_s, rl.ps_a, rl.ps_e, rl.ps_n,
+        )  # fmt: skip
+        cs[_C_STASH] = 0
 
 
 @njit(cache=True)
@@ -486,9 +539,34 @@ def _tick_loop(
         true_state = int(state[S_STATE])
         if ml == true_state:
             cs[_C_HITS] += 1
+        rew_beh = beh
+        rew_from = old_ml
+        stash = False
+        if tracker.confirm > 0:
+            # the reward waits until the new most-likely state has held confirm ticks
+            reward = 0
+            conf = cs[_C_CONF]
+            if ml == conf:
+                cs[_C_CAND] = -1  # back in the confirmed state: the change is cancelled
+                cs[_C_STASH] = 0
+            else:
+                if ml != old_ml:
+                    if cs[_C_CAND] < 0:
+                        cs[_C_PBEH] = beh  # the confirmed state is left under this behaviour
+                        stash = rl.on and rl.learn
+                    cs[_C_CAND] = ml
+                    cs[_C_HELD] = 0
+                else:
+                    cs[_C_HELD] += 1
+                if cs[_C_HELD] >= tracker.confirm:
+                    rew_beh = cs[_C_PBEH]
+                    rew_from = conf
+                    reward = 1 if ml == tracker.expected[rew_beh, conf] else -1
+                    cs[_C_CONF] = ml
+                    cs[_C_CAND] = -1
         if reward != 0:
             cs[_C_REWARDS] += 1
-            if (reward == 1) == (true_state == tracker.expected[beh, old_ml]):
+            if (reward == 1) == (true_state == tracker.expected[rew_beh, rew_from]):
                 cs[_C_RIGHT] += 1
         run_on = hand.forward_overshoot if beh == 0 else hand.overshoot
         if macro:
@@ -531,7 +609,9 @@ def _tick_loop(
         cs[_C_SEG] = seg
         if rl.on:
             s_next = discretise_nb(readings, rl.edges)
-            if rl.learn:
+            if tracker.confirm > 0 and rl.learn:
+                _confirmed_update_nb(rl, cs, beh, qa, s_next, reward, stash)
+            elif rl.learn:
                 q_trace_update_nb(
                     rl.q[beh],
                     cs[_C_QS],
@@ -741,6 +821,7 @@ def _tracker_arrays(
         ts=tracker_state(),
         events=events,
         oracle=tracker.kind == TrackerKind.ORACLE,
+        confirm=int(tracker.confirm_ticks),
     )
 
 
@@ -826,6 +907,10 @@ def _rl_arrays(q_tables: QTables | None, learn: bool) -> RLArrays:
             tr_a=np.zeros(1, dtype=np.int64),
             tr_e=np.zeros(1),
             tr_n=np.zeros(1, dtype=np.int64),
+            ps_s=np.zeros(1, dtype=np.int64),
+            ps_a=np.zeros(1, dtype=np.int64),
+            ps_e=np.zeros(1),
+            ps_n=np.zeros(1, dtype=np.int64),
         )
     qc = q_tables.config
     return RLArrays(
@@ -844,6 +929,10 @@ def _rl_arrays(q_tables: QTables | None, learn: bool) -> RLArrays:
         tr_a=np.zeros(TRACE_SIZE, dtype=np.int64),
         tr_e=np.zeros(TRACE_SIZE),
         tr_n=np.zeros(1, dtype=np.int64),
+        ps_s=np.zeros(TRACE_SIZE, dtype=np.int64),
+        ps_a=np.zeros(TRACE_SIZE, dtype=np.int64),
+        ps_e=np.zeros(TRACE_SIZE),
+        ps_n=np.zeros(1, dtype=np.int64),
     )
 
 
@@ -920,6 +1009,9 @@ def _make_episode(
     cs = np.zeros(_C_SIZE, dtype=np.int64)
     cs[_C_BEH] = beh0
     cs[_C_PO] = o0
+    cs[_C_CONF] = int(tracker.ts[TS_MOST_LIKELY])
+    cs[_C_CAND] = -1
+    cs[_C_PBEH] = -1
     if rl.on:
         cs[_C_QS] = discretise_nb(readings, rl.edges)
         cs[_C_QA] = choose_nb(rl.q[beh0, cs[_C_QS]], streams.first, rl.epsilon)
