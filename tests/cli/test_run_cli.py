@@ -110,6 +110,9 @@ def test_the_paper_profile_is_the_published_system_and_default_the_measured_one(
     assert default.controller.q.trace_decay > 0.0 and default.controller.q.step_cost > 0.0
     assert not paper.estimate.shaping and paper.plan.epsilon == 1.0
     assert not paper.train.imitate and not default.train.imitate
+    # the paper rewards at the change; the default confirms the new state first
+    assert paper.controller.tracker.confirm_ticks == 0
+    assert default.controller.tracker.confirm_ticks > 0
     quick = run_cli.config_from_args(_parser().parse_args(["run", "--profile", "paper", "--quick"]))
     assert str(quick.controller.tracker.kind) == "event"
     assert quick.train.passes < paper.train.passes

@@ -313,11 +313,12 @@ class TrackerConfig:
     update_ticks: int = 4
     """The particle tracker updates when the observation or the wheel command changes and at
     least every this many ticks [ticks] (≥ 1; 1 = every tick)."""
-    confirm_ticks: int = 0
+    confirm_ticks: int = 8
     """The planner's reward for a change of the most-likely state is given once the new state
     has held this many further ticks (a change back first cancels it, a change on to a third
     state restarts the count) [ticks] (≥ 0; 0 = at the change, as the paper does). The
-    planner itself acts on the change at once."""
+    planner itself acts on the change at once. 8 measured best of 0, 4, 6, 8, 12
+    (docs/notes/2026-12-18-reward-confirmation.md)."""
 
     def __post_init__(self) -> None:
         kind = _as_enum("TrackerConfig", "kind", self.kind, TrackerKind)

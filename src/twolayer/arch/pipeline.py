@@ -213,8 +213,9 @@ class PipelineConfig:
         """The system as Pyeatt & Howe publish it: the belief over the learned event model
         (the event tracker, no map), the planning rewards without shaping, incremental
         pruning with a high LP threshold (ε = 1), and one-step Q-learning from fresh tables
-        with the planner's ±1 rewards only (no traces, no step cost) over the paper's five
-        wheel commands. ``quick`` gives it the budgets of :meth:`quick`."""
+        with the planner's ±1 rewards only, given at the change (no traces, no step cost, no
+        confirmation) over the paper's five wheel commands. ``quick`` gives it the budgets of
+        :meth:`quick`."""
         base = cls.quick(map, seed) if quick else cls.default(map, seed)
         ctl = base.controller
         q = QConfig(
@@ -227,7 +228,9 @@ class PipelineConfig:
             plan=plan,
             train=dataclasses.replace(base.train, imitate=False),
             controller=dataclasses.replace(
-                ctl, tracker=dataclasses.replace(ctl.tracker, kind=TrackerKind.EVENT), q=q
+                ctl,
+                tracker=dataclasses.replace(ctl.tracker, kind=TrackerKind.EVENT, confirm_ticks=0),
+                q=q,
             ),
         )
 
