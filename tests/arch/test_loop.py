@@ -471,8 +471,9 @@ def test_with_quarter_turns_the_planner_never_cuts_a_turn_short(world, event_mod
 def test_the_reward_counts_are_those_of_the_per_tick_records(world, event_model, policy) -> None:
     vectors, actions = policy
     tables = QTables.initial(QConfig(epsilon=0.3))
+    at_change = ControllerConfig(tracker=TrackerConfig(confirm_ticks=0))
     res = run_episode(
-        world, None, event_model, vectors, actions, "rl", tables, ControllerConfig(),
+        world, None, event_model, vectors, actions, "rl", tables, at_change,
         start_pose=world.sample_pose(21, np.random.default_rng(2)),
         rng=np.random.default_rng(3), max_ticks=1500, record=True,
     )  # fmt: skip
@@ -510,6 +511,7 @@ def test_a_confirmed_reward_comes_when_the_new_state_has_held_and_a_flicker_gets
     assert res.rewarded == len(ticks)
     # confirmed state before each reward: the one of the reward before (or the start's)
     conf = int(ml[0]) if ml[0] == ml[min(d, len(ml) - 1)] else -1
+    right = 0
     for t in ticks:
         assert t >= d + 1
         assert np.all(ml[t - d : t + 1] == ml[t]) and ml[t - d - 1] != ml[t]
@@ -520,7 +522,11 @@ def test_a_confirmed_reward_comes_when_the_new_state_has_held_and_a_flicker_gets
                 left -= 1
             expected = event_model.expected[res.behaviours[left + 1], conf]
             assert res.rewards[t] == (1 if ml[t] == expected else -1)
+            right += int((res.rewards[t] == 1) == (res.true_states[t] == expected))
         conf = int(ml[t])
+    # right: +1 exactly when the true state is then the expected one (the first reward may
+    # follow a start whose confirmed state the records do not show)
+    assert right <= res.rewarded_right <= right + 1
 
 
 @pytest.mark.parametrize("low_level", ["hand", "rl"])
