@@ -111,7 +111,7 @@ def _run_both(pm, world, ticks: int, commands, observations):
         o = observations[t]
         P.pf_step_nb(
             pf, meta, np.uint64(11), t + 1, left, right, 1 + t % 3, o, pm.table, params, pm.field,
-            pm.model, pm.free_xy, scratch, stamps, belief,
+            pm.model, pm.cells, pm.free_xy, scratch, stamps, belief,
         )  # fmt: skip
         ref_pf, ref_meta, ref_b = reference.pf_step_reference(
             ref_pf, ref_meta, 11, t + 1, left, right, 1 + t % 3, o, pm, params, world.n_states
@@ -162,7 +162,7 @@ def test_particles_started_at_the_pose_follow_a_simulated_robot(world, pm) -> No
         o = encode(sim.readings(), CODER)
         P.pf_step_nb(
             pf, meta, np.uint64(5), t + 2, left, right, 1, o, pm.table, params, pm.field,
-            pm.model, pm.free_xy, scratch, stamps, belief,
+            pm.model, pm.cells, pm.free_xy, scratch, stamps, belief,
         )  # fmt: skip
         hits += int(np.argmax(belief)) == world.state_of(*sim.pose)
     assert hits / ticks >= 0.8
@@ -181,27 +181,86 @@ def test_bad_tracker_settings_are_input_errors() -> None:
         TrackerConfig(move_noise=math.inf)
 
 
+def _ring_hits_brute(pm, x: float, y: float) -> np.ndarray:
+    """(96,) whether each ring point of a robot centred at (x, y) [mm] hits, point by point."""
+    ring = P.kernels.unpack_model(pm.model).ring
+    inv = pm.model[P.kernels.M_INV_RES]
+    return np.array([P.kernels.field_at(pm.field, inv, x + ox, y + oy) < 0.0 for ox, oy in ring])
+
+
+def test_the_ring_table_lists_every_point_that_can_hit_and_flags_the_sure_ones(pm) -> None:
+    rng = np.random.default_rng(4)
+    cells = pm.cells
+    ny, nx = pm.field.shape
+    n_cells = ny * nx
+    res = 1.0 / pm.model[P.kernels.M_INV_RES]
+    offsets = cells[: n_cells + 1]
+    assert offsets[0] == n_cells + 1 and offsets[-1] == len(cells)
+    assert np.all(np.diff(offsets) >= 0)
+    checked = maybe_hit = maybe_free = 0
+    near = np.flatnonzero(np.diff(offsets) > 0)
+    for c in [*rng.choice(near, 400, replace=False).tolist(), 0, n_cells - 1]:
+        entries = cells[offsets[c] : offsets[c + 1]]
+        points = entries >> 1
+        assert np.all(np.diff(points) > 0)  # in ring order, each once
+        sure = points[(entries & observation_table.RING_SURE) == 1]
+        j, i = divmod(c, nx)
+        # the cell's corners (the largest coordinates just inside it) and random points in it
+        top = (float(np.nextafter((i + 1) * res, 0.0)), float(np.nextafter((j + 1) * res, 0.0)))
+        inside = [((i + u) * res, (j + v) * res) for u, v in rng.uniform(0.0, 1.0, (8, 2))]
+        for x, y in [(i * res, j * res), top, *inside]:
+            assert P._cell_of(pm.field, pm.model[0], x, y) == c
+            hits = np.flatnonzero(_ring_hits_brute(pm, x, y))
+            assert set(hits) <= set(points.tolist())
+            assert set(sure.tolist()) <= set(hits)
+            maybe = np.setdiff1d(points, sure)
+            maybe_hit += len(np.intersect1d(maybe, hits))
+            maybe_free += len(np.setdiff1d(maybe, hits))
+            checked += 1
+    # the sample covers maybe points on both sides
+    assert checked > 3000 and maybe_hit > 100 and maybe_free > 100
+    # a cell without entries: the ring is clear wherever the centre lies in it
+    empty = np.flatnonzero(np.diff(offsets) == 0)
+    for c in rng.choice(empty, 200, replace=False):
+        j, i = divmod(int(c), nx)
+        x, y = (i + rng.uniform()) * res, (j + rng.uniform()) * res
+        assert not _ring_hits_brute(pm, x, y).any()
+
+
+def test_the_ring_tables_ring_test_equals_the_simulators(pm) -> None:
+    rng = np.random.default_rng(9)
+    free = pm.free_xy
+    clear = 0
+    points = free[rng.integers(len(free), size=4000)] + rng.uniform(-40.0, 40.0, (4000, 2))
+    extra = [(-3.0, 100.0), (100.0, 1e4), (float("nan"), 50.0)]  # off the grid
+    for x, y in list(points) + extra:
+        got = P._ring_clear(pm.field, pm.model, pm.cells, x, y)
+        assert got == P.kernels.ring_clear(pm.field, pm.model, x, y)
+        assert got == (not _ring_hits_brute(pm, x, y).any()) or math.isnan(x)
+        clear += got
+    assert 1000 < clear < 3500
+
+
 def test_the_compiled_collision_rule_equals_the_numpy_reference(pm) -> None:
     rng = np.random.default_rng(11)
     free = pm.free_xy
-    checked = blocked = 0
-    for _ in range(3000):
+    checked = blocked = off_grid = 0
+    for t in range(6000):
         x, y = free[int(rng.integers(len(free)))] + rng.uniform(-10.0, 10.0, 2)
         if P.kernels.field_at(pm.field, pm.model[0], x, y) < 0.0:
             continue
-        d = rng.uniform(2.0, 12.0)
+        d = rng.uniform(2.0, 12.0) if t % 50 else 1e3  # some moves end off the grid
         heading = rng.uniform(-math.pi, math.pi)
         dx, dy = d * math.cos(heading), d * math.sin(heading)
         new_theta = heading + rng.uniform(-0.3, 0.3)
-        got = P._collide(pm.field, pm.model, x, y, dx, dy, new_theta)
+        got = P._collide(pm.field, pm.model, pm.cells, x, y, dx, dy, new_theta)
         want = reference._collide_reference(pm.field, pm.model, x, y, dx, dy, new_theta)
-        assert got[2] == want[2]
-        assert got[0] == pytest.approx(want[0], abs=1e-9)
-        assert got[1] == pytest.approx(want[1], abs=1e-9)
+        assert got == want  # bit for bit
         checked += 1
         blocked += (got[0], got[1]) != (x + dx, y + dy)
-    # the sample covers free moves, end hits and slides
-    assert checked > 2000 and blocked > 100
+        off_grid += P._cell_of(pm.field, pm.model[0], x + dx, y + dy) < 0
+    # the sample covers free moves, end hits, slides and centres off the grid
+    assert checked > 4000 and blocked > 200 and off_grid > 10
 
 
 def _tracked_fraction(world, pm, starts, ticks, faults, command, odometry) -> float:
@@ -229,7 +288,7 @@ def _tracked_fraction(world, pm, starts, ticks, faults, command, odometry) -> fl
             ml, mr = odometry(sim, left, right)
             P.pf_step_nb(
                 pf, meta, np.uint64(start), t + 2, ml, mr, 1, o, pm.table, params,
-                pm.field, pm.model, pm.free_xy, scratch, stamps, belief,
+                pm.field, pm.model, pm.cells, pm.free_xy, scratch, stamps, belief,
             )  # fmt: skip
             hits += int(np.argmax(belief)) == world.state_of(*sim.pose)
             total += 1

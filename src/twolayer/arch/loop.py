@@ -272,6 +272,8 @@ class ParticleArrays(NamedTuple):
     """The map's clearance field for the particles' collisions."""
     model: np.ndarray
     """The noise-free packed robot model for the particles' motion."""
+    cells: np.ndarray
+    """int32: the ring table for the particles' collisions (``ParticleMap.cells``)."""
     free: np.ndarray
     """(F, 2) free positions for re-injected particles [mm]."""
     scratch: np.ndarray
@@ -448,8 +450,8 @@ def _tick_loop(
             if pend > 0 and (wl != cs[_C_PL] or wr != cs[_C_PR]):
                 pf_step_nb(
                     pf.pf, pf.meta, pf.seed, key, cs[_C_PL], cs[_C_PR], pend, cs[_C_PO],
-                    pf.table, pf.params, pf.field, pf.model, pf.free, pf.scratch, pf.stamps,
-                    belief,
+                    pf.table, pf.params, pf.field, pf.model, pf.cells, pf.free, pf.scratch,
+                    pf.stamps, belief,
                 )  # fmt: skip
                 pend = 0
             cs[_C_PL] = wl
@@ -458,7 +460,8 @@ def _tick_loop(
             if pend >= pf.every or o != cs[_C_PO]:
                 pf_step_nb(
                     pf.pf, pf.meta, pf.seed, key + 1, wl, wr, pend, o, pf.table,
-                    pf.params, pf.field, pf.model, pf.free, pf.scratch, pf.stamps, belief,
+                    pf.params, pf.field, pf.model, pf.cells, pf.free, pf.scratch, pf.stamps,
+                    belief,
                 )  # fmt: skip
                 pend = 0
             cs[_C_PEND] = pend
@@ -762,6 +765,7 @@ def _particle_arrays(
             params=pack_params(pm, tc),
             field=pm.field,
             model=pm.model,
+            cells=pm.cells,
             free=pm.free_xy,
             scratch=np.zeros_like(pf[0]),
             stamps=np.zeros(n_bins(pm), dtype=np.int64),
@@ -776,6 +780,7 @@ def _particle_arrays(
         params=np.zeros(PARAM_SIZE),
         field=sim.field,
         model=sim.model,
+        cells=np.zeros(1, dtype=np.int32),
         free=np.zeros((1, 2)),
         scratch=np.zeros((1, 4)),
         stamps=np.zeros(1, dtype=np.int64),
@@ -799,8 +804,8 @@ def _observe_start(
     elif particles.on:
         p = particles
         pf_step_nb(
-            p.pf, p.meta, seed, 1, 0, 0, 1, o0, p.table, p.params, p.field, p.model, p.free,
-            p.scratch, p.stamps, tracker.belief,
+            p.pf, p.meta, seed, 1, 0, 0, 1, o0, p.table, p.params, p.field, p.model, p.cells,
+            p.free, p.scratch, p.stamps, tracker.belief,
         )  # fmt: skip
     else:
         observe_nb(tracker.belief, tracker.likelihood, o0, tracker.ts)

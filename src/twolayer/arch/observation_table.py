@@ -8,6 +8,9 @@ kernel (:func:`twolayer.sim.kernels.sense`), and the probability of each reading
 value at or above the threshold is computed exactly for ``max`` and by a 64-node midpoint
 rule for ``mean``. Each probability is stored as one byte (the nearest multiple of 1/255).
 The free poses are the x/y bin centres whose collision ring is clear, grouped by position.
+The ring table (:func:`ring_cells`) lists, per cell of the clearance field, the collision ring's
+test points that can hit from a centre in that cell, so that the tracker's collision rule
+looks up only those (about 4 of the ring's 96 points near a wall) instead of walking the ring.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from twolayer.sim.kernels import S_RAW, STATE_SIZE
 from twolayer.sim.robot import IR_MAX, IR_NOISE_FLOOR, IR_NOISE_RANGE, RING_RADIUS_MM
 from twolayer.sim.simulator import robot_model
 
-__all__ = ["Q_LEVELS", "ParticleMap", "map_digest", "particle_map"]
+__all__ = ["Q_LEVELS", "ParticleMap", "map_digest", "particle_map", "ring_cells"]
 
 Q_LEVELS = 255
 """The table holds each probability as the nearest of 0, 1/255, ..., 1 (one byte)."""
@@ -57,6 +60,9 @@ class ParticleMap:
     :func:`twolayer.sim.kernels.clearance_field`)."""
     model: np.ndarray
     """The simulator's packed model (noise off, no faults) for ``state_of``."""
+    cells: np.ndarray
+    """:func:`ring_cells` of ``field`` and ``model``: the ring points that can hit from each
+    cell (int32)."""
 
     @property
     def n_headings(self) -> int:
@@ -145,7 +151,8 @@ def _fill_table(
 
 
 _CACHE_SIZE = 8
-"""Most particle maps kept (about 6 MB each on the default map)."""
+"""Most particle maps kept (about 12 MB each on the default map: 6 MB of observation table,
+5.6 MB of ring table)."""
 _CACHE: OrderedDict[tuple[Any, ...], ParticleMap] = OrderedDict()
 """Particle maps by (map content, coder, settings), least recently used first."""
 _DIGESTS: weakref.WeakKeyDictionary[World, str] = weakref.WeakKeyDictionary()
@@ -174,8 +181,9 @@ def particle_map(
     resolution_mm: float = 4.0,
     n_headings: int = 72,
 ) -> ParticleMap:
-    """The observation table and free poses of ``world`` for ``coder`` (about a second on
-    the default map; the last few are cached by the map's content and the settings)."""
+    """The observation table, free poses and ring table of ``world`` for ``coder`` (about
+    a second on the default map, and 0.2–0.5 s more for the ring table; the last few are
+    cached by the map's content and the settings)."""
     coder = coder if coder is not None else CoderConfig()
     key = (map_digest(world), coder, bool(noise), float(resolution_mm), int(n_headings))
     hit = _CACHE.get(key)
@@ -218,13 +226,78 @@ def particle_map(
     free_xy = np.ascontiguousarray(np.stack([gx[keep], gy[keep]], axis=1)[order])
     counts = np.bincount(pos[keep], minlength=world.n_positions)
     position_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    for a in (table, free_xy, position_start, field, model):
+    cells = ring_cells(field, model)
+    for a in (table, free_xy, position_start, field, model, cells):
         a.setflags(write=False)
-    pm = ParticleMap(table, float(resolution_mm), free_xy, position_start, field, model)
+    pm = ParticleMap(table, float(resolution_mm), free_xy, position_start, field, model, cells)
     _CACHE[key] = pm
     while len(_CACHE) > _CACHE_SIZE:
         _CACHE.popitem(last=False)
     return pm
+
+
+RING_SURE = 1
+"""Flag bit of a :func:`ring_cells` entry: the point hits from anywhere in the cell."""
+_CELL_MARGIN_MM = 1e-6
+"""Widening [mm] of a cell against the rounding of the centre's and the points' coordinates."""
+
+
+def ring_cells(field: np.ndarray, model: np.ndarray) -> np.ndarray:
+    """The collision ring's test points that can hit from each cell of a clearance field.
+
+    A robot centred anywhere in cell (j, i) of ``field`` (the cell that
+    :func:`twolayer.sim.kernels.field_at` reads at the centre) puts ring point k in the
+    block of cells that the cell shifted by the point's offset overlaps (widened by 1e-6 mm on
+    each side against rounding, which is below 1e-10 mm on a map of metres). If every cell of
+    the block is free the point cannot hit and is left out; if every one is occupied or
+    outside the grid it hits from anywhere in the cell (a sure entry); else it hits from part
+    of the cell and must be looked up (a maybe entry).
+
+    Args:
+        field: :func:`twolayer.sim.kernels.clearance_field`, (ny, nx) uint8.
+        model: the packed model (:func:`twolayer.sim.kernels.pack_model`) whose ring and
+            resolution ``field`` is read with.
+
+    Returns:
+        int32 array: entries 0..ny·nx are offsets into the array itself, ``table[c]`` to
+        ``table[c + 1]`` (exclusive) the entries of cell c = j·nx + i; each entry is
+        2·k + :data:`RING_SURE` for a sure point k, 2·k for a maybe point, in ring order. A
+        cell without entries has a clear ring wherever in it the centre lies.
+    """
+    ny, nx = field.shape
+    inv = float(model[kernels.M_INV_RES])
+    res = 1.0 / inv
+    ring = kernels.unpack_model(model).ring
+    # occupied cells, with one ring of occupied cells standing for the outside
+    occupied = np.ones((ny + 2, nx + 2), dtype=np.int64)
+    occupied[1:-1, 1:-1] = field == 0
+    counts = np.zeros((ny + 3, nx + 3), dtype=np.int64)  # summed-area table
+    counts[1:, 1:] = occupied.cumsum(axis=0).cumsum(axis=1)
+
+    def block(n: int, offset: float) -> tuple[np.ndarray, np.ndarray]:
+        """First and last padded index of the cells that cells 0..n−1 shifted by ``offset``
+        [mm] overlap."""
+        lo = np.floor((np.arange(n) * res - _CELL_MARGIN_MM + offset) * inv)
+        hi = np.floor(((np.arange(n) + 1) * res + _CELL_MARGIN_MM + offset) * inv)
+        return (np.clip(lo, -1, n).astype(np.int64) + 1, np.clip(hi, -1, n).astype(np.int64) + 1)
+
+    kind = np.zeros((ny * nx, ring.shape[0]), dtype=np.int8)  # 0 none, 1 maybe, 2 sure
+    for k, (ox, oy) in enumerate(ring):
+        x0, x1 = block(nx, float(ox))
+        y0, y1 = block(ny, float(oy))
+        hits = (
+            counts[y1[:, None] + 1, x1[None, :] + 1]
+            - counts[y0[:, None], x1[None, :] + 1]
+            - counts[y1[:, None] + 1, x0[None, :]]
+            + counts[y0[:, None], x0[None, :]]
+        )
+        area = (y1 - y0 + 1)[:, None] * (x1 - x0 + 1)[None, :]
+        kind[:, k] = (np.where(hits == area, 2, 1) * (hits > 0)).ravel()
+    cell, point = np.nonzero(kind)  # row-major: by cell, then in ring order
+    n_cells = ny * nx
+    offsets = n_cells + 1 + np.concatenate([[0], np.cumsum(np.count_nonzero(kind, axis=1))])
+    entries = 2 * point + (kind[cell, point] == 2) * RING_SURE
+    return np.concatenate([offsets, entries]).astype(np.int32)
 
 
 def _clearance(field: np.ndarray, inv_res: float, x: float, y: float) -> bool:

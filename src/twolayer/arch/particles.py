@@ -23,10 +23,11 @@ and at least every ``update_ticks`` ticks; m = 1 is one tick):
    1)/√m`` [rad], the move ``(R + L)/4 · (1 + move_noise·(2u₁ − 1))`` [mm]; m ticks compose
    to a turn of m·h, a move of ``(R + L)/4 · sin(m·h₀)/sin(h₀)`` (h₀ the noise-free
    half-turn; m when h₀ = 0) along the heading reached, and a second turn of m·h — exact for
-   the noise-free motion, and for m = 1 the simulator's own tick; a particle whose new
-   centre is nearer to an obstacle than the collision ring's radius (by the simulator's
-   clearance field, a lower bound on the distance: one lookup) keeps its position and takes
-   the new heading (a bump);
+   the noise-free motion, and for m = 1 the simulator's own tick; a particle whose ring
+   hits an obstacle at the new centre follows the simulator's collision rule (it keeps its
+   pose on a front or back hit and slides along the obstacle on a side hit), with the hits
+   found from the ring table (:func:`twolayer.arch.observation_table.ring_cells`: one lookup
+   for a centre whose cell's ring is clear, a few points near a wall);
 2. correction: each weight is multiplied by ``Π_i p_i^bit_i (1 − p_i)^(1 − bit_i)``, where
    ``p_i`` is the probability that pseudo-sensor i reads 1 at the particle's pose under the
    simulator's IR noise (:mod:`twolayer.arch.observation_table`; clipped to ``[floor,
@@ -56,14 +57,17 @@ intermittent actuator failure stay inside the cloud.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
 from twolayer.arch.coder import N_PSEUDO
 from twolayer.arch.config import TrackerConfig
 from twolayer.arch.counter_rng import uniform, uniform3
-from twolayer.arch.observation_table import Q_LEVELS, ParticleMap
+from twolayer.arch.observation_table import Q_LEVELS, RING_SURE, ParticleMap
 from twolayer.sim import kernels
 from twolayer.sim.robot import RING_RADIUS_MM
 
@@ -139,9 +143,42 @@ def _trig_index(theta: float) -> int:
 
 
 @njit(cache=True, inline="always")
+def _cell_of(field: np.ndarray, inv_res: float, x: float, y: float) -> int:
+    """The index j·nx + i of the clearance field's cell that holds (x, y) [mm] (the cell
+    :func:`twolayer.sim.kernels.field_at` reads), −1 off the grid."""
+    fx = x * inv_res
+    fy = y * inv_res
+    if not (fx >= 0.0 and fy >= 0.0 and fx < field.shape[1] and fy < field.shape[0]):
+        return -1
+    return int(fy) * field.shape[1] + int(fx)
+
+
+@njit(cache=True, inline="always")
+def _ring_clear(
+    field: np.ndarray, model: np.ndarray, cells: np.ndarray, x: float, y: float
+) -> bool:
+    """:func:`twolayer.sim.kernels.ring_clear` at (x, y) [mm] by the ring table ``cells``
+    (:func:`twolayer.arch.observation_table.ring_cells`): only the cell's maybe points are
+    looked up."""
+    inv_res = model[kernels.M_INV_RES]
+    c = _cell_of(field, inv_res, x, y)
+    if c < 0:
+        return kernels.ring_clear(field, model, x, y)
+    for e in range(cells[c], cells[c + 1]):
+        v = cells[e]
+        if v & RING_SURE:
+            return False
+        k = kernels.M_RING + (v >> 1) * 2
+        if kernels.field_at(field, inv_res, x + model[k], y + model[k + 1]) < 0.0:
+            return False
+    return True
+
+
+@njit(cache=True, inline="always")
 def _collide(
     field: np.ndarray,
     model: np.ndarray,
+    cells: np.ndarray,
     x: float,
     y: float,
     dx: float,
@@ -153,16 +190,62 @@ def _collide(
     A move whose ring hits nothing is made; a hit in the front or back sector keeps the old
     pose (heading included); a side hit keeps the new heading and slides: only the part of
     the move perpendicular to the mean direction of the hits is made, when that is clear.
+
+    The hits are those of :func:`twolayer.sim.kernels.ring_hits`, found from the ring table
+    ``cells`` (:func:`twolayer.arch.observation_table.ring_cells`) of the new centre's cell:
+    its sure points hit, its maybe points are looked up, the rest cannot hit. They are taken
+    in ring order and summed as the simulator sums them, and the slide is
+    :func:`twolayer.sim.kernels.side_slide` with the table's ring test, so the result is the
+    simulator's bit for bit (a centre off the grid takes the simulator's walk).
     """
-    n_hits, end_hit, sx, sy = kernels.ring_hits(
-        field, model, x + dx, y + dy, math.cos(new_theta), math.sin(new_theta)
-    )
+    inv_res = model[kernels.M_INV_RES]
+    hx = x + dx
+    hy = y + dy
+    cell = _cell_of(field, inv_res, hx, hy)
+    if cell < 0:
+        n_hits, end_hit, sx, sy = kernels.ring_hits(
+            field, model, hx, hy, math.cos(new_theta), math.sin(new_theta)
+        )
+    else:
+        first = cells[cell]
+        last = cells[cell + 1]
+        if first == last:
+            return hx, hy, False
+        c = math.cos(new_theta)
+        s = math.sin(new_theta)
+        n_hits = 0
+        end_hit = False
+        sx = 0.0
+        sy = 0.0
+        for e in range(first, last):
+            v = cells[e]
+            k = kernels.M_RING + (v >> 1) * 2
+            ox = model[k]
+            oy = model[k + 1]
+            if not (v & RING_SURE) and kernels.field_at(field, inv_res, hx + ox, hy + oy) >= 0.0:
+                continue
+            n_hits += 1
+            sx += ox
+            sy += oy
+            dot = (ox * c + oy * s) / math.hypot(ox, oy)
+            if dot >= kernels.COS_SECTOR or dot <= -kernels.COS_SECTOR:
+                end_hit = True
+                break
     if n_hits == 0:
-        return x + dx, y + dy, False
+        return hx, hy, False
     if end_hit:
         return x, y, True
-    slid, tx, ty = kernels.side_slide(field, model, x, y, dx, dy, sx, sy)
-    return (x + tx, y + ty, False) if slid else (x, y, False)
+    norm = math.hypot(sx, sy)
+    if norm > 0.0:
+        nx = sx / norm
+        ny = sy / norm
+        into = dx * nx + dy * ny
+        if into > 0.0:
+            tx = dx - into * nx
+            ty = dy - into * ny
+            if _ring_clear(field, model, cells, x + tx, y + ty):
+                return x + tx, y + ty, False
+    return x, y, False
 
 
 _PARAMS: dict[tuple[int, TrackerConfig], tuple[ParticleMap, np.ndarray]] = {}
@@ -280,19 +363,60 @@ def _heading_bin(theta: float, n_h: int) -> int:
 
 
 @njit(cache=True, inline="always")
+def _table_bin(
+    table: np.ndarray, inv_res: float, x: float, y: float, theta: float
+) -> tuple[int, int, int]:
+    """(heading bin, y bin, x bin) of the observation table at the pose (x [mm], y [mm],
+    theta [rad]); ``inv_res`` is 1 / the bins' width [1/mm]."""
+    n_h, n_y, n_x, _ = table.shape
+    return _heading_bin(theta, n_h), _bin_index(y, inv_res, n_y), _bin_index(x, inv_res, n_x)
+
+
+@njit(cache=True, inline="always")
 def _likelihood(
     table: np.ndarray, params: np.ndarray, x: float, y: float, theta: float, o: int
 ) -> float:
-    n_h, n_y, n_x, _ = table.shape
-    inv = params[_P_INV_RES]
-    h = _heading_bin(theta, n_h)
-    j = _bin_index(y, inv, n_y)
-    i = _bin_index(x, inv, n_x)
+    h, j, i = _table_bin(table, params[_P_INV_RES], x, y, theta)
     lik = 1.0
     for b in range(N_PSEUDO):
         off = _P_LUT if (o >> b) & 1 else _P_LUT + 256
         lik *= params[off + table[h, j, i, b]]
     return lik
+
+
+def _prefetch_typing(typingctx: Any, array: Any, offset: Any) -> Any:
+    """``_prefetch(array, offset)`` asks the CPU to fetch the cache line at byte ``offset``
+    of ``array``'s data (LLVM's ``llvm.prefetch``: a read, to all cache levels); it changes
+    no value, and an address outside the array is ignored."""
+    if not isinstance(array, types.Array) or not isinstance(offset, types.Integer):
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        byte_ptr = ir.IntType(8).as_pointer()
+        address = builder.gep(builder.bitcast(data, byte_ptr), [args[1]])
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [byte_ptr, i32, i32, i32])
+        fn = builder.module.declare_intrinsic("llvm.prefetch", [byte_ptr], fnty)
+        builder.call(fn, [address, i32(0), i32(3), i32(1)])
+        return context.get_dummy_value()
+
+    return types.void(array, offset), codegen
+
+
+_prefetch: Any = intrinsic(_prefetch_typing)
+
+
+_STEP_COMPILE: dict[str, Any] = {"cache": True, "_nrt": False}
+"""numba options of :func:`pf_step_nb`: cached, and without the numba runtime, as the
+simulator's kernels (:mod:`twolayer.sim.kernels`): its inlined helpers' array arguments
+would otherwise cost an atomic reference-count increment and decrement each, per particle
+(with the ring table's collision rule, 0.4 of the kernel's time went to them). It
+allocates nothing."""
+
+_PREFETCH_AHEAD = 32
+"""The correction pass prefetches the table entry of the particle this many rows ahead (the
+entries of a spread cloud are mostly cache misses; 16 and 32 measured alike, 8 no gain)."""
 
 
 @njit(cache=True, inline="always")
@@ -317,7 +441,7 @@ def n_bins(pm: ParticleMap) -> int:
     return nbx * nby * BIN_HEADINGS
 
 
-@njit(cache=True)
+@njit(**_STEP_COMPILE)
 def pf_step_nb(
     pf: np.ndarray,
     meta: np.ndarray,
@@ -331,6 +455,7 @@ def pf_step_nb(
     params: np.ndarray,
     field: np.ndarray,
     model: np.ndarray,
+    cells: np.ndarray,
     free_xy: np.ndarray,
     scratch: np.ndarray,
     stamps: np.ndarray,
@@ -348,7 +473,7 @@ def pf_step_nb(
             particles move by their composition (module docstring).
         o: the observation after the last of them (0..15), or −1 to move the particles only
             (weights, belief and counts stay as they are).
-        table, params, field, model, free_xy: :class:`ParticleMap` arrays and
+        table, params, field, model, cells, free_xy: :class:`ParticleMap` arrays and
             :func:`pack_params`.
         scratch: (n_max, 4) work space.
         stamps: (:func:`n_bins`,) int64 work space (zeros at the start of an episode).
@@ -363,13 +488,6 @@ def pf_step_nb(
     move_noise = params[_P_MOVE]
     jitter = params[_P_JITTER] / math.sqrt(fm)
     finv = params[_P_FIELD_INV_RES]
-    ring = params[_P_RING]
-    total = 0.0
-    sq = 0.0
-    n_s = belief.shape[0]
-    if o >= 0:
-        for s in range(n_s):
-            belief[s] = 0.0
     for i in range(n):
         u0, u1, u2 = uniform3(seed, tick, i)
         half = fm * (half0 * (1.0 + turn_noise * (2.0 * u0 - 1.0)) + jitter * (2.0 * u2 - 1.0))
@@ -380,31 +498,39 @@ def pf_step_nb(
             k = _trig_index(theta)
             dx = d * _COS[k]
             dy = d * _SIN[k]
-            x0 = pf[i, 0]
-            y0 = pf[i, 1]
-            if kernels.field_at(field, finv, x0 + dx, y0 + dy) >= ring:
-                pf[i, 0] = x0 + dx
-                pf[i, 1] = y0 + dy
-            else:
-                x, y, old_heading = _collide(field, model, x0, y0, dx, dy, new_theta)
-                pf[i, 0] = x
-                pf[i, 1] = y
-                if old_heading:
-                    new_theta = pf[i, 2]
-        theta = new_theta
-        pf[i, 2] = theta
-        if o >= 0:
-            px = pf[i, 0]
-            py = pf[i, 1]
-            w = pf[i, 3] * _likelihood(table, params, px, py, theta, o)
-            pf[i, 3] = w
-            total += w
-            sq += w * w
-            s = kernels.state_of(model, px, py, theta)
-            if s >= 0:
-                belief[s] += w
+            x, y, old_heading = _collide(field, model, cells, pf[i, 0], pf[i, 1], dx, dy, new_theta)
+            pf[i, 0] = x
+            pf[i, 1] = y
+            if old_heading:
+                new_theta = pf[i, 2]
+        pf[i, 2] = new_theta
     if o < 0:  # motion only
         return
+    # the correction in a pass of its own, with the table entries prefetched: its table
+    # lookups (mostly cache misses while the cloud is spread) then overlap across particles,
+    # which the motion's branches between them prevented
+    total = 0.0
+    sq = 0.0
+    n_s = belief.shape[0]
+    for s in range(n_s):
+        belief[s] = 0.0
+    inv_res = params[_P_INV_RES]
+    for i in range(n):
+        if i + _PREFETCH_AHEAD < n:
+            a = i + _PREFETCH_AHEAD
+            h, j, k = _table_bin(table, inv_res, pf[a, 0], pf[a, 1], pf[a, 2])
+            st = table.strides
+            _prefetch(table, h * st[0] + j * st[1] + k * st[2])
+        px = pf[i, 0]
+        py = pf[i, 1]
+        theta = pf[i, 2]
+        w = pf[i, 3] * _likelihood(table, params, px, py, theta, o)
+        pf[i, 3] = w
+        total += w
+        sq += w * w
+        s = kernels.state_of(model, px, py, theta)
+        if s >= 0:
+            belief[s] += w
     # the running means of the observation's likelihood (weights summed to 1 before)
     slow = meta[_M_SLOW]
     fast = meta[_M_FAST]
