@@ -46,7 +46,6 @@ from twolayer.pomdp.model import POMDP
 
 __all__ = [
     "AlphaSet",
-    "BeliefRows",
     "Children",
     "KernelModel",
     "PointModel",
@@ -60,6 +59,7 @@ __all__ = [
     "child_belief",
     "expand",
     "fib_upper_bound",
+    "grown",
     "l1_distances",
     "lower_children",
     "mdp_upper_bound",
@@ -358,23 +358,49 @@ def fib_upper_bound(
     """The fast informed bound by iteration; returns ``(α (A, S), sweeps, residual)``.
 
     Same start and stopping rule as :func:`mdp_upper_bound`. The sweeps run in a numba
-    kernel (:func:`twolayer.pomdp.reference.fib_backup` is its plain-NumPy reference).
+    kernel (:func:`twolayer.pomdp.reference.fib_backup` is its plain-NumPy reference),
+    several per call between looks at ``deadline``: as many as take about 10 ms at the
+    speed of the last call (a small model makes hundreds of sweeps of microseconds each).
     """
     v = _start_values(pm, horizon)
     alpha = np.repeat(v[None, :], pm.n_actions, axis=0)
-    sweeps, residual = 0, float("inf")
-    while True:
-        if horizon is not None and sweeps >= horizon:
-            break
-        new = _fib_kernel(pm.kernel, np.ascontiguousarray(alpha.T), pm.discount)
-        residual = float(np.max(np.abs(new - alpha)))
-        alpha = new
-        sweeps += 1
-        if horizon is None and residual < epsilon:
+    sweeps, residual, chunk = 0, float("inf"), 1
+    while horizon is None or sweeps < horizon:
+        most = chunk if horizon is None else min(chunk, horizon - sweeps)
+        start = time.perf_counter()
+        alpha, done, residual, converged = _fib_sweeps(
+            pm.kernel, alpha, pm.discount, epsilon, most, horizon is None
+        )
+        sweeps += done
+        if converged:
             break
         if deadline is not None and time.perf_counter() > deadline:
             break
+        per_sweep = (time.perf_counter() - start) / max(done, 1)
+        chunk = int(min(max(0.01 / max(per_sweep, 1e-9), 1.0), 256.0))
     return alpha, sweeps, residual
+
+
+@numba.njit(cache=True)
+def _fib_sweeps(
+    model: KernelModel,
+    alpha: np.ndarray,
+    discount: float,
+    epsilon: float,
+    most: int,
+    stop: bool,
+) -> tuple[np.ndarray, int, float, bool]:
+    """Up to ``most`` sweeps of :func:`_fib_kernel` from ``alpha`` (A, S); with ``stop``,
+    the first whose residual ``max |new − old|`` is below ``epsilon`` is the last. Returns
+    ``(α, sweeps, residual, stopped so)``."""
+    residual = np.inf
+    for done in range(1, most + 1):
+        new = _fib_kernel(model, np.ascontiguousarray(alpha.T), discount)
+        residual = np.max(np.abs(new - alpha))
+        alpha = new
+        if stop and residual < epsilon:
+            return alpha, done, residual, True
+    return alpha, most, residual, False
 
 
 # ---- successors of one belief ----------------------------------------------------------
@@ -612,11 +638,21 @@ def _undominated_points(
     return keep
 
 
+def grown(arr: np.ndarray, size: int, used: int) -> np.ndarray:
+    """A new array of ``size`` rows of ``arr``'s dtype and row shape holding ``arr[:used]``
+    (the rest unset)."""
+    out = np.empty((size, *arr.shape[1:]), dtype=arr.dtype)
+    out[:used] = arr[:used]
+    return out
+
+
 class PointSet:
     """The upper bound's belief→value points, stored as growing CSR rows.
 
     Each point keeps ``delta_i = v_i − c.b_i`` (only points below the corner interpolation
-    matter). A point is keyed by its belief-tree node so that a later, lower value replaces it.
+    matter). A point is keyed by its belief-tree node (``of_node[node]``, ``-1`` for none) so
+    that a later, lower value replaces it. SARSOP's trial kernels add points in place after
+    :meth:`reserve` has made room for them.
     """
 
     def __init__(self, corner: np.ndarray) -> None:
@@ -627,28 +663,44 @@ class PointSet:
         self.inv = np.zeros(0)
         """``1 / data``, for the kernels."""
         self.delta = np.zeros(0)
+        self.of_node = np.full(16, -1, dtype=np.int64)
+        """The point of each node, ``-1`` for none (room for at least every node so far)."""
         self.n = 0
         self._cap = 0
         self._nnz = 0
-        self.by_node: dict[int, int] = {}
+
+    def reserve(self, points: int, nnz: int, nodes: int) -> None:
+        """Make room for ``points`` more points of ``nnz`` more entries in all, and for nodes
+        numbered below ``nodes``.
+
+        Each array grows to at least half as large again, by a copy of the part in use (an
+        untouched reserve costs no resident memory).
+        """
+        if self.n + points > self._cap:
+            self._cap = max(16, self.n + points, self._cap + self._cap // 2)
+            self.indptr = grown(self.indptr, self._cap + 1, self.n + 1)
+            self.delta = grown(self.delta, self._cap, self.n)
+        need = self._nnz + nnz
+        if need > self.indices.shape[0]:
+            size = max(need, self.indices.shape[0] + self.indices.shape[0] // 2, 256)
+            self.indices = grown(self.indices, size, self._nnz)
+            self.data = grown(self.data, size, self._nnz)
+            self.inv = grown(self.inv, size, self._nnz)
+        if nodes > self.of_node.shape[0]:
+            size = max(nodes, self.of_node.shape[0] + self.of_node.shape[0] // 2)
+            old = self.of_node
+            self.of_node = np.full(size, -1, dtype=np.int64)
+            self.of_node[: old.shape[0]] = old
 
     def set(self, node: int, b_idx: np.ndarray, b_val: np.ndarray, value: float) -> None:
         """Record ``V̄(b) ≤ value`` for the belief of ``node``."""
         delta = value - float(self.corner[b_idx] @ b_val)
-        if node in self.by_node:
-            i = self.by_node[node]
+        self.reserve(1, b_idx.shape[0], node + 1)
+        i = int(self.of_node[node])
+        if i >= 0:
             self.delta[i] = min(self.delta[i], delta)
             return
-        if self.n == self._cap:
-            self._cap = max(16, 2 * self._cap)
-            self.indptr = np.resize(self.indptr, self._cap + 1)
-            self.delta = np.resize(self.delta, self._cap)
         need = self._nnz + b_idx.shape[0]
-        if need > self.indices.shape[0]:
-            size = max(need, 2 * self.indices.shape[0], 256)
-            self.indices = np.resize(self.indices, size)
-            self.data = np.resize(self.data, size)
-            self.inv = np.resize(self.inv, size)
         # Largest masses first: the ratio min_s b(s)/b_i(s) of the sawtooth is usually set
         # (or driven below the useful level) at the point's heavy states, so the kernels can
         # stop scanning a point early.
@@ -658,9 +710,9 @@ class PointSet:
         self.inv[self._nnz : need] = 1.0 / b_val[order]
         self._nnz = need
         self.delta[self.n] = delta
+        self.of_node[node] = self.n
         self.n += 1
         self.indptr[self.n] = need
-        self.by_node[node] = self.n - 1
 
     def prune(self, n_states: int) -> int:
         """Drop the points that another point's sawtooth already matches; returns how many.
@@ -688,11 +740,10 @@ class PointSet:
         self.indptr = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
         self.n = int(rows.shape[0])
         self._cap = self.n
-        new_index = np.full(keep.shape[0], -1, dtype=np.int64)
+        new_index = np.full(keep.shape[0] + 1, -1, dtype=np.int64)
         new_index[rows] = np.arange(self.n)
-        self.by_node = {
-            node: int(new_index[i]) for node, i in self.by_node.items() if new_index[i] >= 0
-        }
+        # of_node holds -1 for the nodes without a point: new_index[-1] is -1.
+        self.of_node = new_index[self.of_node]
         return dropped
 
     @property
@@ -800,6 +851,12 @@ class AlphaSet:
             bigger[:, :keep] = self.vt[:, :keep]
             self.vt = bigger
         self.actions = np.resize(self.actions, cap)
+
+    def reserve(self, more: int) -> None:
+        """Make room for ``more`` vectors beyond the ``k`` in use (growing by half at least,
+        as :meth:`add` does); SARSOP's kernels then add them in place."""
+        if self.k + more > self.vt.shape[1]:
+            self._reshape(max(self.k + more, self.k + max(16, self.k // 2)))
 
     def add(self, vector: np.ndarray, action: int) -> None:
         if self.k == self.vt.shape[1]:
@@ -976,28 +1033,3 @@ def sample_successor(
     probs = ch.probs[action]
     o = int(rng.choice(probs.shape[0], p=probs / probs.sum()))
     return child_belief(ch, action, o, pm.n_observations)
-
-
-class BeliefRows:
-    """A growing list of sparse beliefs with its (N, S) CSR matrix, built incrementally."""
-
-    def __init__(self, n_states: int, first: tuple[np.ndarray, np.ndarray]) -> None:
-        self.n_states = n_states
-        self.items: list[tuple[np.ndarray, np.ndarray]] = [first]
-        self._mat = belief_matrix([first], n_states)
-
-    def __len__(self) -> int:
-        return len(self.items)
-
-    def __getitem__(self, i: int) -> tuple[np.ndarray, np.ndarray]:
-        return self.items[i]
-
-    def append(self, belief: tuple[np.ndarray, np.ndarray]) -> None:
-        self.items.append(belief)
-
-    def matrix(self) -> sp.csr_array:
-        done = self._mat.shape[0]
-        if done < len(self.items):
-            new = belief_matrix(self.items[done:], self.n_states)
-            self._mat = sp.csr_array(sp.vstack([self._mat, new], format="csr"))
-        return self._mat

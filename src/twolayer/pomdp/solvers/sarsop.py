@@ -37,6 +37,10 @@ point-based value iteration for POMDPs", JAIR 24). Its size follows the bound th
 gap faster per look-ahead. Every ``corner_ratio · S`` look-aheads the upper bound is also
 backed up at every corner ``e_s``, in place. The solver stops when ``V̄(b0) − V(b0) ≤ ε`` or
 at ``time_limit``; both bounds are valid at every moment.
+
+A trial (descent and path backups) and a sweep are each one numba call
+(:mod:`._trials`); a time limit reaches them as a number of look-aheads, from the speed of
+the last call.
 """
 
 from __future__ import annotations
@@ -46,26 +50,19 @@ import math
 import time
 from dataclasses import dataclass
 
-import numba
 import numpy as np
-import scipy.sparse as sp
 
 from twolayer.errors import InputError
 from twolayer.pomdp.model import POMDP
 from twolayer.pomdp.policy import AlphaVectorPolicy
-from twolayer.pomdp.solvers._lookahead import Lookahead
 from twolayer.pomdp.solvers._pointbased import (
     AlphaSet,
-    BeliefRows,
-    PointModel,
-    backed_vector,
-    belief_matrix,
     blind_lower_bound,
     check_options,
     fib_upper_bound,
     prepare_discounted,
-    sparse_belief,
 )
+from twolayer.pomdp.solvers._trials import NO_LIMIT, SearchState
 from twolayer.pomdp.solvers.base import Solution, SolveStats, register
 
 __all__ = ["SARSOP", "SweepMode"]
@@ -85,173 +82,31 @@ class SweepMode(enum.StrEnum):
 _POLICY_SHARE = {SweepMode.TREE: 0.0, SweepMode.MIXED: 0.5, SweepMode.POLICY: 1.0}
 """The share of a sweep's backups spent on simulations of the policy, by mode."""
 
-_Bounds = tuple[
-    np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float
-]
-"""What :meth:`_Search.evaluate` returns."""
 
+class _Pace:
+    """How many look-aheads fit before the deadline, at the speed of the last kernel call.
 
-@numba.njit(cache=True)
-def _choose(
-    q_up: np.ndarray,
-    up: np.ndarray,
-    lo: np.ndarray,
-    probs: np.ndarray,
-    rewards: np.ndarray,
-    level: float,
-    goal: float,
-    discount: float,
-) -> tuple[int, int, float]:
-    """The trial's next step: action, observation and the child's upper target.
-
-    Action: argmax of the upper ``Q``. Observation: the largest weighted excess gap
-    ``(V̄ − V)(τ) − P(o) ε γ^-(t+1)``. Target: what the child's upper bound must reach for the
-    parent's upper ``Q`` to reach ``goal``.
+    A trial or sweep is one numba call that cannot read the clock, so it is given a number
+    of look-aheads instead of a deadline; the speed is measured on each call.
     """
-    n_a = q_up.shape[0]
-    n_z = probs.shape[0] // n_a
-    a = int(np.argmax(q_up))
-    o_best = -1
-    e_best = -np.inf
-    total = 0.0
-    for o in range(n_z):
-        j = a * n_z + o
-        total += up[j]
-        p = probs[j]
-        if p > 0.0:
-            excess = up[j] - lo[j] - p * level / discount
-            if excess > e_best:
-                e_best = excess
-                o_best = o
-    j = a * n_z + o_best
-    target = (goal - rewards[a] - discount * (total - up[j])) / (discount * probs[j])
-    return a, o_best, target
 
+    def __init__(self, deadline: float) -> None:
+        self.deadline = deadline
+        self.per_look = 0.0
+        """Seconds per look-ahead of the last call that made any."""
 
-class _Search:
-    """The state of one solve: model, bounds, belief tree and counters."""
+    def limit(self) -> int:
+        """Look-aheads the next call may make (:data:`NO_LIMIT` without a time limit)."""
+        if math.isinf(self.deadline):
+            return NO_LIMIT
+        if self.per_look <= 0.0:
+            return 1
+        left = self.deadline - time.perf_counter()
+        return int(min(max(left / self.per_look, 1.0), NO_LIMIT))
 
-    def __init__(self, pm: PointModel, fib: np.ndarray, alphas: AlphaSet) -> None:
-        self.pm = pm
-        self.alphas = alphas
-        self.look = Lookahead(pm, alphas, fib)
-        self.points = self.look.points
-        self.beliefs = BeliefRows(pm.n_states, sparse_belief(pm.start))
-        self.children: dict[tuple[int, int, int], int] = {}
-        self.known: dict[tuple[bytes, bytes], int] = {self._key(*self.beliefs[0]): 0}
-        self.backups = 0
-        self.visited: list[tuple[np.ndarray, np.ndarray]] = []
-        self.max_visited = 1_000
-        self.prune_speed = 0.0
-        """Seconds per (belief entry × vector) of the last pruning of the lower bound."""
-
-    @staticmethod
-    def _key(b_idx: np.ndarray, b_val: np.ndarray) -> tuple[bytes, bytes]:
-        return b_idx.tobytes(), np.round(b_val, 11).tobytes()
-
-    def evaluate(self, node: int) -> _Bounds:
-        """One look-ahead at ``node``; lowers its upper point when the backup is tighter.
-
-        Returns ``(lo, up, best, probs, rewards, q_lo, q_up, v_lo, v_up)``: the arrays of
-        :class:`Lookahead` and the bounds at the node (``v_up`` after the upper backup).
-        """
-        b_idx, b_val = self.beliefs[node]
-        lo, up, best, probs, rewards, q_lo, q_up = self.look(b_idx, b_val)
-        v_up = up[-1]
-        backed = q_up.max()
-        if backed < v_up - 1e-12 * (1.0 + abs(v_up)):
-            self.points.set(node, b_idx, b_val, backed)
-            v_up = backed
-        return lo, up, best, probs, rewards, q_lo, q_up, float(lo[-1]), float(v_up)
-
-    def backup(self, node: int) -> tuple[float, float]:
-        """Back up both bounds at ``node``; returns its (lower, upper) bounds afterwards."""
-        _, _, best, _, _, q_lo, _, v_lo, v_up = self.evaluate(node)
-        self.backups += 1
-        a = int(np.argmax(q_lo))
-        if q_lo[a] > v_lo + 1e-10 * (1.0 + abs(v_lo)):
-            n_z = self.pm.n_observations
-            vec = backed_vector(self.pm, a, best[a * n_z : (a + 1) * n_z], self.alphas.vt)
-            self.alphas.add(vec, a)
-            v_lo = q_lo[a]
-        return float(v_lo), float(v_up)
-
-    def backup_lower(self, node: int) -> None:
-        """A lower-bound backup at ``node`` alone (no sawtooth: about a third of the cost)."""
-        self.backup_lower_at(*self.beliefs[node])
-
-    def backup_lower_at(self, b_idx: np.ndarray, b_val: np.ndarray) -> None:
-        """A lower-bound backup at the sparse belief ``(b_idx, b_val)``."""
-        lo, _, best, _, _, q_lo, _ = self.look(b_idx, b_val, lower_only=True)
-        self.backups += 1
-        a = int(np.argmax(q_lo))
-        v_lo = lo[-1]
-        if q_lo[a] > v_lo + 1e-10 * (1.0 + abs(v_lo)):
-            n_z = self.pm.n_observations
-            vec = backed_vector(self.pm, a, best[a * n_z : (a + 1) * n_z], self.alphas.vt)
-            self.alphas.add(vec, a)
-
-    def rollout(self, depth: int, rng: np.random.Generator, deadline: float) -> int:
-        """Simulate the lower bound's own policy from ``b0`` and back it up on the way back.
-
-        At each step the action of the maximal vector is taken and the observation drawn from
-        ``P(o | b, a)``; the visited beliefs are then backed up (lower bound only) from the
-        last to the first and kept for pruning. Returns the number of backups.
-        """
-        al = self.alphas
-        b_idx, b_val = self.beliefs[0]
-        path = [(b_idx, b_val)]
-        for _ in range(depth):
-            if time.perf_counter() > deadline:
-                break
-            k = int(np.argmax(b_val @ al.vt[b_idx, : al.k]))
-            _, n_idx, n_val = self.look.sample_child(b_idx, b_val, int(al.actions[k]), rng)
-            if (
-                n_idx.shape == b_idx.shape
-                and bool(np.all(n_idx == b_idx))
-                and float(np.max(np.abs(n_val - b_val))) <= 1e-12
-            ):
-                break
-            b_idx, b_val = n_idx, n_val
-            path.append((b_idx, b_val))
-        for b in reversed(path):
-            self.backup_lower_at(*b)
-        self.visited.extend(path)
-        return len(path)
-
-    def prune_lower(self, deadline: float = math.inf) -> None:
-        """Keep the vectors maximal at some tree node or recently simulated belief.
-
-        The cost grows as (belief entries × vectors); a pruning that the last one's speed
-        says would end past ``deadline`` is skipped (fewer vectors never change a bound).
-        """
-        mat = self.beliefs.matrix()
-        if self.visited:
-            recent = belief_matrix(self.visited[-self.max_visited :], self.pm.n_states)
-            mat = sp.csr_array(sp.vstack([mat, recent], format="csr"))
-            del self.visited[: -self.max_visited]
-        work = float(mat.nnz) * self.alphas.k
-        start = time.perf_counter()
-        if start + work * self.prune_speed > deadline:
-            return
-        self.alphas.prune(mat)
-        self.prune_speed = (time.perf_counter() - start) / max(work, 1.0)
-
-    def backup_corners(self, states: np.ndarray, deadline: float) -> int:
-        """Upper backups at the corner beliefs ``e_s``; returns how many corners dropped."""
-        return self.look.corner_round(states, deadline)
-
-    def child(self, node: int, a: int, o: int) -> int:
-        key = (node, a, o)
-        found = self.children.get(key)
-        if found is None:
-            belief = self.look.child(*self.beliefs[node], a, o)
-            # Equal beliefs reached along different paths share one node (and one point).
-            found = self.known.setdefault(self._key(*belief), len(self.beliefs))
-            if found == len(self.beliefs):
-                self.beliefs.append(belief)
-            self.children[key] = found
-        return found
+    def record(self, seconds: float, looks: int) -> None:
+        if looks > 0:
+            self.per_look = seconds / looks
 
 
 @register("sarsop")
@@ -311,9 +166,14 @@ class SARSOP:
             pm, epsilon=self.fib_epsilon, deadline=t0 + 0.25 * (deadline - t0)
         )
         blind = blind_lower_bound(pm, deadline=t0 + 0.35 * (deadline - t0))
-        search = _Search(pm, fib, AlphaSet(blind, np.arange(pm.n_actions)))
+        search = SearchState(pm, fib, AlphaSet(blind, np.arange(pm.n_actions)))
         g, eps = pm.discount, self.epsilon
-        lo0, up0 = search.backup(0)
+        # Separate paces: a sweep's lower-only look-aheads cost a fraction of a trial's.
+        pace, sweep_pace = _Pace(deadline), _Pace(deadline)
+        start = time.perf_counter()
+        lo0, up0 = search.backup_root(eps)
+        pace.record(time.perf_counter() - start, 1)
+        sweep_pace.record(time.perf_counter() - start, 1)
         depth_cap = self.max_depth
         if depth_cap is None:
             span = max(up0 - lo0, eps)
@@ -321,6 +181,7 @@ class SARSOP:
         trials, pruned_at, points_at = 0, search.alphas.k, 0
         corners = np.arange(pm.n_states if pm.n_states <= self.max_corners else 0)
         rng = np.random.default_rng(self.seed)
+        share = _POLICY_SHARE[SweepMode(self.sweep_mode)]
         # Lower-bound sweeps: ``rate`` backups per trial node, earned as credit. The rate
         # follows where the gap closes faster per look-ahead: it doubles after a sweep whose
         # gain in V(b0) per backup beat the trials' recent gain in V̄(b0) per look-ahead (a
@@ -331,18 +192,20 @@ class SARSOP:
         while up0 - lo0 > eps and time.perf_counter() < deadline:
             if self.max_trials is not None and trials >= self.max_trials:
                 break
-            path = self._descend(search, lo0 + eps, depth_cap, deadline)
-            for node in reversed(path):
-                lo, up = search.backup(node)
-            trial_gain = 0.7 * trial_gain + 0.3 * max(up0 - up, 0.0) / (2 * len(path))
+            looks, start = search.work_done, time.perf_counter()
+            length, lo, up = search.trial(lo0 + eps, depth_cap, eps, pace.limit())
+            pace.record(time.perf_counter() - start, search.work_done - looks)
+            trial_gain = 0.7 * trial_gain + 0.3 * max(up0 - up, 0.0) / (2 * length)
             lo0, up0 = max(lo0, lo), up
             trials += 1
-            credit += rate * len(path)
+            credit += rate * length
             if credit >= 1.0 and self.lower_sweep > 0.0:
                 before = lo0
-                done = self._sweep(search, credit, depth_cap, rng, deadline)
+                looks, start = search.work_done, time.perf_counter()
+                done = search.sweep(credit, share, depth_cap, rng, sweep_pace.limit())
+                sweep_pace.record(time.perf_counter() - start, search.work_done - looks)
                 credit -= done
-                lo0 = max(lo0, search.alphas.value(*search.beliefs[0]))
+                lo0 = max(lo0, search.alphas.value(*search.tree[0]))
                 better = (lo0 - before) / (0.5 * max(done, 1)) > trial_gain
                 rate = 2 * rate if better else rate / 2
                 rate = min(max(rate, self.lower_sweep / 32), self.lower_sweep)
@@ -352,9 +215,9 @@ class SARSOP:
             if search.points.n > max(self.prune_growth * points_at, points_at + 256):
                 search.points.prune(pm.n_states)
                 points_at = search.points.n
-            corner_due -= 2 * len(path)
+            corner_due -= 2 * length
             if corners.size and self.corner_ratio > 0.0 and corner_due <= 0:
-                search.backup_corners(corners, deadline)
+                search.look.corner_round(corners, deadline)
                 corner_due = self.corner_ratio * pm.n_states
         if time.perf_counter() < deadline:
             # Past the time limit the last pruning is skipped: on RockSample_7_8 it costs
@@ -372,48 +235,12 @@ class SARSOP:
             epsilon=eps,
             extra={
                 "gap": gap,
-                "belief_points": len(search.beliefs),
+                "belief_points": len(search.tree),
                 "upper_points": search.points.n,
                 "backups": search.backups,
+                "lookaheads": search.looks,
+                "refreshed": search.refreshes,
                 "max_depth": depth_cap,
             },
         )
         return Solution(policy=policy, stats=stats, lower=policy.value(pm.start), upper=up0)
-
-    def _sweep(
-        self,
-        search: _Search,
-        budget: float,
-        depth_cap: int,
-        rng: np.random.Generator,
-        deadline: float,
-    ) -> int:
-        """About ``budget`` lower-bound-only backups; returns how many were made."""
-        done = 0
-        share = _POLICY_SHARE[SweepMode(self.sweep_mode)]
-        while done < share * budget and time.perf_counter() < deadline:
-            done += search.rollout(depth_cap, rng, deadline)
-        rest = int(budget - done)
-        if rest > 0 and len(search.beliefs) > 1:
-            for node in rng.integers(0, len(search.beliefs), size=rest):
-                search.backup_lower(int(node))
-            done += rest
-        return done
-
-    def _descend(
-        self, search: _Search, target: float, depth_cap: int, deadline: float
-    ) -> list[int]:
-        """One trial from the root; returns the visited nodes, root first."""
-        pm = search.pm
-        g, eps = pm.discount, self.epsilon
-        node, path = 0, [0]
-        for t in range(depth_cap):
-            lo, up, _, probs, rewards, q_lo, q_up, v_lo, v_up = search.evaluate(node)
-            level = eps * g ** (-t)
-            goal = max(target, max(v_lo, q_lo.max()) + level)
-            if v_up <= goal or time.perf_counter() > deadline:
-                break
-            a, o, target = _choose(q_up, up, lo, probs, rewards, level, goal, g)
-            node = search.child(node, a, o)
-            path.append(node)
-        return path
