@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -10,8 +12,9 @@ import scipy.sparse as sp
 from pomdp_oracle import tiger
 
 from twolayer.pomdp import reference
-from twolayer.pomdp.io import read_pomdp
+from twolayer.pomdp.io import ProbabilityNormalisedWarning, read_pomdp
 from twolayer.pomdp.model import POMDP
+from twolayer.pomdp.solvers import make_solver
 from twolayer.pomdp.solvers._lookahead import _points_by_state
 from twolayer.pomdp.solvers._pointbased import (
     AlphaSet,
@@ -188,3 +191,35 @@ def test_the_points_by_state_are_the_transpose_of_the_point_rows() -> None:
     np.testing.assert_array_equal(indptr, csc.indptr)
     np.testing.assert_array_equal(rows, csc.indices)
     np.testing.assert_array_equal(data, csc.data)
+
+
+def test_a_pruning_of_the_points_that_would_end_past_the_deadline_is_skipped() -> None:
+    state = _state(tiger())
+    lo, _ = state.backup_root(1e-3)
+    for _ in range(4):
+        state.trial(lo + 1e-3, 30, 1e-3)
+    n, delta = state.points.n, state.points.delta[: state.points.n].copy()
+    state.points_speed = 1.0  # a second per (point × entry): any pruning is too slow
+    assert not state.prune_points(time.perf_counter() + 1.0)
+    assert state.points.n == n
+    np.testing.assert_array_equal(state.points.delta[:n], delta)
+    assert state.prune_points()  # no deadline: it runs, and measures its speed anew
+    assert state.points_speed < 1.0
+
+
+def test_a_time_limited_solve_of_a_larger_model_stops_near_its_limit(
+    shared_pomdp_dir: Path,
+) -> None:
+    # TagAvoid (870 states): each trial and sweep is one kernel call, given a number of
+    # look-aheads from the speed of the last call; the prunings are skipped when they would
+    # end past the limit. Loose bound here; the benchmark note has the precise overshoot.
+    make_solver("sarsop", max_trials=2).solve(tiger())  # kernels loaded before timing
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ProbabilityNormalisedWarning)  # rows at 1 ± 1e-6
+        model = read_pomdp(shared_pomdp_dir / "TagAvoid.pomdp")
+    limit = 1.5
+    start = time.perf_counter()
+    sol = make_solver("sarsop", time_limit=limit).solve(model)
+    assert time.perf_counter() - start < limit + 0.5
+    assert not sol.stats.converged
+    assert sol.lower is not None and sol.upper is not None and sol.lower <= sol.upper

@@ -1253,6 +1253,8 @@ class SearchState:
         """Simulated beliefs kept for pruning."""
         self.prune_speed = 0.0
         """Seconds per (belief entry × vector) of the last pruning of the lower bound."""
+        self.points_speed = 0.0
+        """Seconds per (point × point entry) of the last pruning of the sawtooth points."""
 
     @property
     def work_done(self) -> int:
@@ -1429,6 +1431,24 @@ class SearchState:
             return
         self.alphas.keep(self.maximal_vectors())
         self.prune_speed = (time.perf_counter() - start) / max(work, 1.0)
+
+    def prune_points(self, deadline: float = math.inf) -> bool:
+        """Drop the sawtooth points another point already matches (:meth:`PointSet.prune`);
+        False when skipped.
+
+        The cost grows as (points × point entries): in a 25-s TagAvoid solve the pruning
+        begun at 19 s took 3.1 s, the one before it 0.52 s (and 1.5 times the time per unit
+        of work). A pruning that twice the last one's speed says would end past ``deadline``
+        is skipped; fewer points never change the bound.
+        """
+        ps = self.points
+        work = float(ps.n) * float(ps.nnz)
+        start = time.perf_counter()
+        if start + 2.0 * work * self.points_speed > deadline:
+            return False
+        ps.prune(self.pm.n_states)
+        self.points_speed = (time.perf_counter() - start) / max(work, 1.0)
+        return True
 
 
 def _sparse_start(pm: PointModel) -> tuple[np.ndarray, np.ndarray]:

@@ -212,8 +212,8 @@ class SARSOP:
             if search.alphas.k > max(self.prune_growth * pruned_at, pruned_at + 64):
                 search.prune_lower(deadline)
                 pruned_at = search.alphas.k
-            if search.points.n > max(self.prune_growth * points_at, points_at + 256):
-                search.points.prune(pm.n_states)
+            due = search.points.n > max(self.prune_growth * points_at, points_at + 256)
+            if due and search.prune_points(deadline):
                 points_at = search.points.n
             corner_due -= 2 * length
             if corners.size and self.corner_ratio > 0.0 and corner_due <= 0:
