@@ -96,7 +96,7 @@ def _reference_episode(
     particles = tcfg.kind == "particles"
     if particles:
         pm = particle_map(world, config.coder, noise=config.noise)
-        params = pack_params(pm, tcfg)
+        params = pack_params(pm, tcfg, event_model.goal)
         seed = int(streams.pf_seed)
         pf, meta = init_particles(pm, b, tcfg.particles, seed)
         pf, meta, b = pf_step_reference(pf, meta, seed, 1, 0, 0, 1, o, pm, params, n_s)

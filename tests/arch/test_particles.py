@@ -97,8 +97,8 @@ def test_particles_start_in_the_believed_state(pm, world) -> None:
     assert np.allclose(pf[:300, 3], 1.0 / 300)
 
 
-def _run_both(pm, world, ticks: int, commands, observations):
-    params = P.pack_params(pm, TRACKER)
+def _run_both(pm, world, ticks: int, commands, observations, goal: int = -1):
+    params = P.pack_params(pm, TRACKER, goal)
     b = np.full(world.n_states, 1.0 / world.n_states)
     pf, meta = P.init_particles(pm, b, TRACKER.particles, seed=11)
     ref_pf, ref_meta = pf.copy(), meta.copy()
@@ -122,6 +122,8 @@ def _run_both(pm, world, ticks: int, commands, observations):
         assert np.array_equal(meta, ref_meta), t
         if o >= 0:
             assert np.array_equal(belief, ref_b), t
+            if goal >= 0:
+                assert belief[goal] == 0.0, t
         counts.append(n)
     return counts
 
@@ -134,6 +136,15 @@ def test_the_compiled_step_equals_the_numpy_reference(pm, world) -> None:
     counts = _run_both(pm, world, 60, commands, observations)
     # the test covers resamplings that change the count
     assert len(set(counts)) > 2
+
+
+def test_while_the_episode_runs_no_particle_weighs_in_the_goal_state(pm, world) -> None:
+    # the uniform start puts particles in every state, the goal's too: each correction
+    # gives those weight 0, and the kernel still equals its reference
+    rng = np.random.default_rng(6)
+    commands = [(8, 8) if t % 7 else (-4, 4) for t in range(30)]
+    observations = [int(rng.integers(16)) for _ in range(30)]
+    _run_both(pm, world, 30, commands, observations, goal=world.goal_state)
 
 
 def test_particles_started_at_the_pose_follow_a_simulated_robot(world, pm) -> None:

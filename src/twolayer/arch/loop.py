@@ -829,10 +829,16 @@ def _tracker_arrays(
 
 
 def _particle_arrays(
-    world: World, config: ControllerConfig, sim: SimArrays, belief: np.ndarray, seed: np.uint64
+    world: World,
+    config: ControllerConfig,
+    sim: SimArrays,
+    belief: np.ndarray,
+    seed: np.uint64,
+    goal: int,
 ) -> ParticleArrays:
-    """The particle tracker's arrays, its particles drawn from ``belief``; with the event
-    tracker, stand-ins of the same types (the kernel is compiled once for both)."""
+    """The particle tracker's arrays, its particles drawn from ``belief``, no particle kept
+    in the ``goal`` state (the episode would have ended); with the event tracker, stand-ins
+    of the same types (the kernel is compiled once for both)."""
     tc = config.tracker
     if tc.kind == TrackerKind.PARTICLES:
         pm = particle_map(world, config.coder, noise=config.noise)
@@ -843,7 +849,7 @@ def _particle_arrays(
             meta=pf[1],
             seed=seed,
             table=pm.table,
-            params=pack_params(pm, tc),
+            params=pack_params(pm, tc, goal),
             field=pm.field,
             model=pm.model,
             cells=pm.cells,
@@ -1004,7 +1010,7 @@ def _make_episode(
     belief = _start_belief(config, n_s, start_state, initial_belief)
     o0 = encode_nb(readings, coder.pairs, coder.combine, coder.threshold)
     tracker = _tracker_arrays(event_model, config.tracker, belief)
-    particles = _particle_arrays(world, config, sim, belief, streams.pf_seed)
+    particles = _particle_arrays(world, config, sim, belief, streams.pf_seed, int(event_model.goal))
     _observe_start(tracker, particles, o0, streams.pf_seed, start_state)
     policy = PolicyArrays(
         alpha_t, p_actions, np.empty(alpha_t.shape[1]), config.replan == Replan.TICK

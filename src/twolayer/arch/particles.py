@@ -100,10 +100,11 @@ P_SIZE = 4
     _P_SLOW,
     _P_FAST,
     _P_FIELD_INV_RES,
-) = range(12)
-_P_LUT = 12
-"""``params[12 + q]`` is P(bit = 1) of table byte q clipped to [floor, 1 − floor],
-``params[12 + 256 + q]`` its complement."""
+    _P_GOAL,
+) = range(13)
+_P_LUT = 13
+"""``params[13 + q]`` is P(bit = 1) of table byte q clipped to [floor, 1 − floor],
+``params[13 + 256 + q]`` its complement."""
 _P_SIZE = _P_LUT + 2 * 256
 PARAM_SIZE = _P_SIZE
 """Length of the kernel's parameter vector (:func:`pack_params`)."""
@@ -251,10 +252,14 @@ def _collide(
 _PARAMS: dict[tuple[int, TrackerConfig], tuple[ParticleMap, np.ndarray]] = {}
 
 
-def pack_params(pm: ParticleMap, config: TrackerConfig) -> np.ndarray:
-    """The kernel's float64 parameter vector of a map and a tracker configuration (cached
-    per map, by identity, and configuration; read-only)."""
-    hit = _PARAMS.get((id(pm), config))
+def pack_params(pm: ParticleMap, config: TrackerConfig, goal: int = -1) -> np.ndarray:
+    """The kernel's float64 parameter vector of a map, a tracker configuration and the goal
+    state (−1: none; cached per map, by identity, configuration and goal; read-only).
+
+    A particle in the goal state gets weight 0 at every correction: the episode ends when
+    the robot reaches the goal, so while it runs the robot is elsewhere (*assumption*: the
+    robot is told when it has arrived)."""
+    hit = _PARAMS.get((id(pm), config, goal))
     if hit is not None and hit[0] is pm:
         return hit[1]
     p = np.zeros(_P_SIZE)
@@ -270,6 +275,7 @@ def pack_params(pm: ParticleMap, config: TrackerConfig) -> np.ndarray:
     p[_P_SLOW] = 0.01
     p[_P_FAST] = 0.2
     p[_P_FIELD_INV_RES] = float(pm.model[kernels.M_INV_RES])
+    p[_P_GOAL] = float(goal)
     floor = float(config.bit_floor)
     lut = np.clip(np.arange(256) * _Q_INV, floor, 1.0 - floor)
     p[_P_LUT : _P_LUT + 256] = lut
@@ -277,7 +283,7 @@ def pack_params(pm: ParticleMap, config: TrackerConfig) -> np.ndarray:
     p.setflags(write=False)
     if len(_PARAMS) >= 32:
         _PARAMS.clear()
-    _PARAMS[(id(pm), config)] = (pm, p)
+    _PARAMS[(id(pm), config, goal)] = (pm, p)
     return p
 
 
@@ -515,6 +521,7 @@ def pf_step_nb(
     for s in range(n_s):
         belief[s] = 0.0
     inv_res = params[_P_INV_RES]
+    goal = int(params[_P_GOAL])
     for i in range(n):
         if i + _PREFETCH_AHEAD < n:
             a = i + _PREFETCH_AHEAD
@@ -524,11 +531,12 @@ def pf_step_nb(
         px = pf[i, 0]
         py = pf[i, 1]
         theta = pf[i, 2]
-        w = pf[i, 3] * _likelihood(table, params, px, py, theta, o)
+        s = kernels.state_of(model, px, py, theta)
+        # while the episode runs the robot is not at the goal
+        w = 0.0 if s == goal else pf[i, 3] * _likelihood(table, params, px, py, theta, o)
         pf[i, 3] = w
         total += w
         sq += w * w
-        s = kernels.state_of(model, px, py, theta)
         if s >= 0:
             belief[s] += w
     # the running means of the observation's likelihood (weights summed to 1 before)

@@ -36,6 +36,7 @@ from twolayer.arch.particles import (
     _M_STAMP,
     _P_FAST,
     _P_FIELD_INV_RES,
+    _P_GOAL,
     _P_INJECT,
     _P_INV_RES,
     _P_JITTER,
@@ -241,10 +242,11 @@ def pf_step_reference(
     lik = np.ones(n)
     for b in range(N_PSEUDO):
         lik = lik * params[(_P_LUT if (o >> b) & 1 else _P_LUT + 256) + q[:, b]]
-    w = live[:, 3] * lik
+    states = [kernels.state_of(pm.model, a, b, c) for a, b, c in live[:, :3]]
+    # no particle at the goal while the episode runs
+    w = np.where(np.array(states) == int(params[_P_GOAL]), 0.0, live[:, 3] * lik)
     total = float(sum(w.tolist()))  # the kernel's left-to-right order
     sq = float(sum((w * w).tolist()))
-    states = [kernels.state_of(pm.model, a, b, c) for a, b, c in live[:, :3]]
     slow, fast = meta[_M_SLOW], meta[_M_FAST]
     slow = total if slow == 0.0 else slow + params[_P_SLOW] * (total - slow)
     fast = total if fast == 0.0 else fast + params[_P_FAST] * (total - fast)
