@@ -249,7 +249,7 @@ def _collide(
     return x, y, False
 
 
-_PARAMS: dict[tuple[int, TrackerConfig], tuple[ParticleMap, np.ndarray]] = {}
+_PARAMS: dict[tuple[int, TrackerConfig, int], tuple[ParticleMap, np.ndarray]] = {}
 
 
 def pack_params(pm: ParticleMap, config: TrackerConfig, goal: int = -1) -> np.ndarray:
