@@ -59,7 +59,9 @@ def test_monotone_iteration_gets_4x3_within_2e_3_of_the_sarsop_upper_bound(
     shared_pomdp_dir: Path,
 ) -> None:
     model = read_pomdp(shared_pomdp_dir / "4x3.95.POMDP")
-    upper = make_solver("sarsop", epsilon=1e-3, time_limit=30.0).solve(model).upper
+    # a trial budget, not a time limit: on a cold cache the kernels' compilation counts
+    # against a time limit, and a loaded machine can spend all of it there
+    upper = make_solver("sarsop", epsilon=1e-3, max_trials=20_000).solve(model).upper
     assert upper is not None
     sol = make_solver(
         "incprune", initial="blind", monotone=True, epsilon=3e-4, max_iterations=20

@@ -66,7 +66,7 @@ def test_sarsop_lower_sweeps_keep_both_bounds_valid(
 
 
 def test_sarsop_closes_the_gap_on_tiger_and_brackets_the_optimum() -> None:
-    sol = make_solver("sarsop", epsilon=1e-3, time_limit=60.0).solve(tiger())
+    sol = make_solver("sarsop", epsilon=1e-3, max_trials=20_000).solve(tiger())
     assert sol.stats.converged
     assert sol.upper is not None and sol.lower is not None
     assert sol.upper - sol.lower <= 1e-3

@@ -213,10 +213,12 @@ def test_a_time_limited_solve_of_a_larger_model_stops_near_its_limit(
     # TagAvoid (870 states): each trial and sweep is one kernel call, given a number of
     # look-aheads from the speed of the last call; the prunings are skipped when they would
     # end past the limit. Loose bound here; the benchmark note has the precise overshoot.
-    make_solver("sarsop", max_trials=2).solve(tiger())  # kernels loaded before timing
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ProbabilityNormalisedWarning)  # rows at 1 ± 1e-6
         model = read_pomdp(shared_pomdp_dir / "TagAvoid.pomdp")
+    # the kernels compiled (or loaded) for this model before timing: on a cold cache the
+    # compilation would count against the limit
+    make_solver("sarsop", max_trials=2).solve(model)
     limit = 1.5
     start = time.perf_counter()
     sol = make_solver("sarsop", time_limit=limit).solve(model)
