@@ -29,6 +29,21 @@ def tiger(accuracy: float = 0.85, discount: float = 0.95) -> POMDP:
     return POMDP(T, O, R, discount, np.array([0.5, 0.5]))
 
 
+def random_sparse(seed: int, n_s: int, n_a: int, n_z: int, sparse: bool = False) -> POMDP:
+    """A random POMDP whose transitions and observations have zeros (entries below 0.05
+    dropped): the sparse paths of the point-based kernels; ``sparse`` stores it sparse."""
+    rng = np.random.default_rng(seed)
+    T = rng.dirichlet(np.full(n_s, 0.3), size=(n_a, n_s))
+    T[T < 0.05] = 0.0
+    T /= T.sum(axis=2, keepdims=True)
+    O = rng.dirichlet(np.full(n_z, 0.5), size=(n_a, n_s))
+    O[O < 0.05] = 0.0
+    O /= O.sum(axis=2, keepdims=True)
+    R = rng.uniform(-3, 3, size=(n_a, n_s))
+    model = POMDP(T, O, R, 0.9, rng.dirichlet(np.ones(n_s)))
+    return model.to_sparse() if sparse else model
+
+
 def random_two_state(seed: int, n_actions: int = 3, n_obs: int = 3, discount: float = 0.9) -> POMDP:
     """A random two-state POMDP with an informative observation model."""
     rng = np.random.default_rng(seed)

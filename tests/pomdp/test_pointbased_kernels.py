@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from pomdp_oracle import random_sparse
 
 from twolayer.pomdp import reference
 from twolayer.pomdp.model import POMDP
@@ -32,16 +33,7 @@ from twolayer.pomdp.solvers._pointbased import (
 def _random_model(
     seed: int, n_s: int = 7, n_a: int = 3, n_z: int = 4, sparse: bool = False
 ) -> POMDP:
-    rng = np.random.default_rng(seed)
-    T = rng.dirichlet(np.full(n_s, 0.3), size=(n_a, n_s))
-    T[T < 0.05] = 0.0
-    T /= T.sum(axis=2, keepdims=True)
-    O = rng.dirichlet(np.full(n_z, 0.5), size=(n_a, n_s))
-    O[O < 0.05] = 0.0
-    O /= O.sum(axis=2, keepdims=True)
-    R = rng.uniform(-3, 3, size=(n_a, n_s))
-    model = POMDP(T, O, R, 0.9, rng.dirichlet(np.ones(n_s)))
-    return model.to_sparse() if sparse else model
+    return random_sparse(seed, n_s, n_a, n_z, sparse)
 
 
 def _dense(model: POMDP) -> tuple[np.ndarray, np.ndarray]:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from pomdp_oracle import tiger
+from pomdp_oracle import random_sparse, tiger
 
 from twolayer.pomdp import reference
 from twolayer.pomdp.io import ProbabilityNormalisedWarning, read_pomdp
@@ -35,14 +35,7 @@ def _state(model: POMDP) -> SearchState:
 
 
 def _random_model(seed: int, n_s: int = 6, n_a: int = 3, n_z: int = 3) -> POMDP:
-    rng = np.random.default_rng(seed)
-    T = rng.dirichlet(np.full(n_s, 0.3), size=(n_a, n_s))
-    T[T < 0.05] = 0.0
-    T /= T.sum(axis=2, keepdims=True)
-    O = rng.dirichlet(np.full(n_z, 0.5), size=(n_a, n_s))
-    O[O < 0.05] = 0.0
-    O /= O.sum(axis=2, keepdims=True)
-    return POMDP(T, O, rng.uniform(-3, 3, size=(n_a, n_s)), 0.9, rng.dirichlet(np.ones(n_s)))
+    return random_sparse(seed, n_s, n_a, n_z)
 
 
 def _assert_same_search(got: SearchState, want: SearchState) -> None:

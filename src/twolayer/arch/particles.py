@@ -196,7 +196,8 @@ def _collide(
     ``cells`` (:func:`twolayer.arch.observation_table.ring_cells`) of the new centre's cell:
     its sure points hit, its maybe points are looked up, the rest cannot hit. They are taken
     in ring order and summed as the simulator sums them, and the slide is
-    :func:`twolayer.sim.kernels.side_slide` with the table's ring test, so the result is the
+    :func:`twolayer.sim.kernels.slide_part` with the table's ring test, as the simulator's
+    :func:`~twolayer.sim.kernels.side_slide` has it with its own, so the result is the
     simulator's bit for bit (a centre off the grid takes the simulator's walk).
     """
     inv_res = model[kernels.M_INV_RES]
@@ -236,16 +237,9 @@ def _collide(
         return hx, hy, False
     if end_hit:
         return x, y, True
-    norm = math.hypot(sx, sy)
-    if norm > 0.0:
-        nx = sx / norm
-        ny = sy / norm
-        into = dx * nx + dy * ny
-        if into > 0.0:
-            tx = dx - into * nx
-            ty = dy - into * ny
-            if _ring_clear(field, model, cells, x + tx, y + ty):
-                return x + tx, y + ty, False
+    presses, tx, ty = kernels.slide_part(dx, dy, sx, sy)
+    if presses and _ring_clear(field, model, cells, x + tx, y + ty):
+        return x + tx, y + ty, False
     return x, y, False
 
 

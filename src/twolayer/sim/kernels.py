@@ -402,6 +402,21 @@ def ring_hits(
 
 
 @njit(inline="always", **_COMPILE)
+def slide_part(dx: float, dy: float, sx: float, sy: float) -> tuple[bool, float, float]:
+    """The part of a move by (dx, dy) [mm] perpendicular to the mean direction of its hit
+    points, which sum to the offset (sx, sy) [mm] (:func:`ring_hits`). Returns (whether the
+    move presses into the hits, so that there is a slide to try, its x part, its y part)."""
+    norm = math.hypot(sx, sy)
+    if norm > 0.0:
+        nx = sx / norm
+        ny = sy / norm
+        into = dx * nx + dy * ny
+        if into > 0.0:
+            return True, dx - into * nx, dy - into * ny
+    return False, 0.0, 0.0
+
+
+@njit(inline="always", **_COMPILE)
 def side_slide(
     field: np.ndarray,
     model: np.ndarray,
@@ -414,18 +429,11 @@ def side_slide(
 ) -> tuple[bool, float, float]:
     """The slide after a side hit of a move by (dx, dy) [mm] from (x, y) [mm], whose hit
     points sum to the offset (sx, sy) [mm] (:func:`ring_hits`): only the part of the move
-    perpendicular to the hits' mean direction is made, when that is clear. Returns (whether
-    it is made, its x part, its y part)."""
-    norm = math.hypot(sx, sy)
-    if norm > 0.0:
-        nx = sx / norm
-        ny = sy / norm
-        into = dx * nx + dy * ny
-        if into > 0.0:
-            tx = dx - into * nx
-            ty = dy - into * ny
-            if ring_clear(field, model, x + tx, y + ty):
-                return True, tx, ty
+    perpendicular to the hits' mean direction is made (:func:`slide_part`), when that is
+    clear. Returns (whether it is made, its x part, its y part)."""
+    presses, tx, ty = slide_part(dx, dy, sx, sy)
+    if presses and ring_clear(field, model, x + tx, y + ty):
+        return True, tx, ty
     return False, 0.0, 0.0
 
 
