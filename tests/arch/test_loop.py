@@ -189,20 +189,20 @@ def _reference_episode(
                 else:
                     q_trace_update(
                         tables.q[beh], qs, qa, -qc.step_cost, sn, qc.alpha, qc.gamma,
-                        qc.trace_decay, False, trace,
+                        qc.trace_decay, False, qc.consistent, trace,
                     )  # fmt: skip
                 if reward != 0 and stashed is not None:
                     ps, pa, psn, ptrace = stashed
                     q_trace_update(
                         tables.q[pbeh], ps, pa, float(reward), psn, qc.alpha, qc.gamma,
-                        qc.trace_decay, qc.terminal_on_reward, ptrace,
+                        qc.trace_decay, qc.terminal_on_reward, qc.consistent, ptrace,
                     )  # fmt: skip
                     stashed = None
             else:
                 r = float(reward) if reward != 0 else -qc.step_cost
                 q_trace_update(
                     tables.q[beh], qs, qa, r, sn, qc.alpha, qc.gamma, qc.trace_decay,
-                    reward != 0, trace,
+                    reward != 0, qc.consistent, trace,
                 )  # fmt: skip
             qs, qa = sn, choose(tables.q[new_beh, sn], streams.ctl[streams.t], qc.epsilon)
             if new_beh != beh or tables.q[new_beh, sn, qa] < np.max(tables.q[new_beh, sn]):
@@ -252,7 +252,11 @@ def test_compiled_loop_equals_the_python_reference(
     # another order may split a tie the other way)
     vectors = vectors + 1e-3 * np.arange(len(vectors))[:, None]
     pose = world.sample_pose(37, np.random.default_rng(0))
-    qc = QConfig(epsilon=0.2, trace_decay=0.9, step_cost=0.01) if traces else QConfig(epsilon=0.2)
+    # the traces variant learns with the consistent operator, the other with the standard one
+    if traces:
+        qc = QConfig(epsilon=0.2, trace_decay=0.9, step_cost=0.01, consistent=True)
+    else:
+        qc = QConfig(epsilon=0.2, consistent=False)
     tables = QTables.initial(qc) if low_level == "rl" else None
     ref_tables = tables.copy() if tables is not None else None
     n = 400

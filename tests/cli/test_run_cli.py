@@ -108,6 +108,8 @@ def test_the_paper_profile_is_the_published_system_and_default_the_measured_one(
     assert str(default.controller.tracker.kind) == "particles"
     assert paper.controller.q.trace_decay == 0.0 and paper.controller.q.step_cost == 0.0
     assert default.controller.q.trace_decay > 0.0 and default.controller.q.step_cost > 0.0
+    # the paper's one-step rule uses the standard operator; the default the consistent one
+    assert not paper.controller.q.consistent and default.controller.q.consistent
     assert not paper.estimate.shaping and paper.plan.epsilon == 1.0
     assert not paper.train.imitate and not default.train.imitate
     # the paper rewards at the change; the default confirms the new state first

@@ -143,12 +143,13 @@ def test_trace_update_without_decay_is_the_one_step_update() -> None:
         r = float(rng.choice([-1.0, 0.0, 1.0]))
         terminal = r != 0.0
         q_update_nb(a_tab, s, a, r, sn, 0.1, 0.9, terminal)
-        q_trace_update_nb(b_tab, s, a, r, sn, 0.1, 0.9, 0.0, terminal, *tr)
+        q_trace_update_nb(b_tab, s, a, r, sn, 0.1, 0.9, 0.0, terminal, False, *tr)
         assert tr[3][0] == 0
     assert np.array_equal(a_tab, b_tab)
 
 
-def test_compiled_trace_update_equals_the_numpy_reference() -> None:
+@pytest.mark.parametrize("consistent", [False, True])
+def test_compiled_trace_update_equals_the_numpy_reference(consistent: bool) -> None:
     from twolayer.rl.qlearning import q_trace_update_nb
     from twolayer.rl.reference import q_trace_update
 
@@ -162,8 +163,8 @@ def test_compiled_trace_update_equals_the_numpy_reference() -> None:
         s, a, sn = int(rng.integers(12)), int(rng.integers(4)), int(rng.integers(12))
         r = float(rng.choice([-1.0, 1.0])) if rng.random() < 0.05 else -0.01
         terminal = r != -0.01
-        d1 = q_trace_update_nb(got, s, a, r, sn, 0.2, 0.99, 0.95, terminal, *tr)
-        d2 = q_trace_update(want, s, a, r, sn, 0.2, 0.99, 0.95, terminal, trace)
+        d1 = q_trace_update_nb(got, s, a, r, sn, 0.2, 0.99, 0.95, terminal, consistent, *tr)
+        d2 = q_trace_update(want, s, a, r, sn, 0.2, 0.99, 0.95, terminal, consistent, trace)
         assert d1 == pytest.approx(d2, abs=1e-12)
         assert tr[3][0] == len(trace)
     assert np.allclose(got, want, atol=1e-12)
@@ -175,9 +176,9 @@ def test_a_reward_reaches_back_along_the_trace_and_ends_it() -> None:
     table = np.zeros((4, 2))
     tr = _trace_arrays()
     for s in range(3):  # three steps without reward, then +1 on the fourth
-        q_trace_update_nb(table, s, 0, 0.0, s + 1, 0.5, 0.9, 0.8, False, *tr)
+        q_trace_update_nb(table, s, 0, 0.0, s + 1, 0.5, 0.9, 0.8, False, False, *tr)
     assert tr[3][0] == 3
-    q_trace_update_nb(table, 3, 1, 1.0, 0, 0.5, 0.9, 0.8, True, *tr)
+    q_trace_update_nb(table, 3, 1, 1.0, 0, 0.5, 0.9, 0.8, True, False, *tr)
     decay = 0.9 * 0.8
     assert table[3, 1] == pytest.approx(0.5)
     assert table[2, 0] == pytest.approx(0.5 * decay)
@@ -186,12 +187,37 @@ def test_a_reward_reaches_back_along_the_trace_and_ends_it() -> None:
     assert tr[3][0] == 0
 
 
-def test_step_cost_and_trace_decay_survive_a_save_load_round_trip(tmp_path) -> None:
-    tables = QTables.initial(QConfig(step_cost=0.02, trace_decay=0.7))
+def test_a_step_within_its_row_bootstraps_from_the_action_taken_when_consistent() -> None:
+    from twolayer.rl.qlearning import q_trace_update_nb
+
+    # row 0: the taken action 0 is worth 0, the best one 1; row 1 is all 2
+    start = np.array([[0.0, 1.0], [2.0, 2.0]])
+    for consistent, s_next, after in [
+        (True, 0, 0.0),  # stays in row 0: Q(0, 0)
+        (False, 0, 1.0),  # stays in row 0: max Q(0, ·)
+        (True, 1, 2.0),  # leaves the row: max Q(1, ·) either way
+        (False, 1, 2.0),
+    ]:
+        table = start.copy()
+        delta = q_trace_update_nb(
+            table, 0, 0, -0.1, s_next, 0.5, 0.9, 0.0, False, consistent, *_trace_arrays()
+        )
+        assert delta == pytest.approx(-0.1 + 0.9 * after)
+        assert table[0, 0] == pytest.approx(0.5 * (-0.1 + 0.9 * after))
+
+
+def test_the_learner_settings_survive_a_save_load_round_trip(tmp_path) -> None:
+    tables = QTables.initial(QConfig(step_cost=0.02, trace_decay=0.7, consistent=True))
     tables.save(tmp_path / "q.npz")
     back = QTables.load(tmp_path / "q.npz")
     assert back.config.step_cost == 0.02
     assert back.config.trace_decay == 0.7
+    assert back.config.consistent is True
+    # an archive from before the setting existed was trained with the standard operator
+    data = dict(np.load(tmp_path / "q.npz"))
+    del data["consistent"]
+    np.savez(tmp_path / "old.npz", **data)
+    assert QTables.load(tmp_path / "old.npz").config.consistent is False
 
 
 def test_the_compiled_greedy_test_equals_the_numpy_reference() -> None:

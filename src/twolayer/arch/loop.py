@@ -333,6 +333,8 @@ class RLArrays(NamedTuple):
     """The learner's reward on a tick without a planner reward (−step_cost)."""
     trace_decay: float
     """λ of the eligibility traces (0 = one-step Q-learning)."""
+    consistent: bool
+    """Whether a step within one table row bootstraps from the action taken."""
     tr_s: np.ndarray
     """(TRACE_SIZE,) int64: the states of the active module's trace."""
     tr_a: np.ndarray
@@ -434,12 +436,13 @@ def _confirmed_update_nb(
     else:
         q_trace_update_nb(
             rl.q[beh], cs[_C_QS], qa, -rl.step_cost, s_next, rl.alpha, rl.gamma,
-            rl.trace_decay, False, rl.tr_s, rl.tr_a, rl.tr_e, rl.tr_n,
+            rl.trace_decay, False, rl.consistent, rl.tr_s, rl.tr_a, rl.tr_e, rl.tr_n,
         )  # fmt: skip
     if reward != 0 and cs[_C_STASH] == 1:
         q_trace_update_nb(
             rl.q[cs[_C_PBEH]], cs[_C_PS], cs[_C_PA], float(reward), cs[_C_PSN], rl.alpha,
-            rl.gamma, rl.trace_decay, rl.terminal_on_reward, rl.ps_s, rl.ps_a, rl.ps_e, rl.ps_n,
+            rl.gamma, rl.trace_decay, rl.terminal_on_reward, rl.consistent, rl.ps_s, rl.ps_a,
+            rl.ps_e, rl.ps_n,
         )  # fmt: skip
         cs[_C_STASH] = 0
 
@@ -625,6 +628,7 @@ def _tick_loop(
                     rl.gamma,
                     rl.trace_decay,
                     rl.terminal_on_reward and reward != 0,
+                    rl.consistent,
                     rl.tr_s,
                     rl.tr_a,
                     rl.tr_e,
@@ -914,6 +918,7 @@ def _rl_arrays(q_tables: QTables | None, learn: bool) -> RLArrays:
             terminal_on_reward=False,
             step_cost=0.0,
             trace_decay=0.0,
+            consistent=False,
             tr_s=np.zeros(1, dtype=np.int64),
             tr_a=np.zeros(1, dtype=np.int64),
             tr_e=np.zeros(1),
@@ -936,6 +941,7 @@ def _rl_arrays(q_tables: QTables | None, learn: bool) -> RLArrays:
         terminal_on_reward=bool(qc.terminal_on_reward),
         step_cost=float(qc.step_cost),
         trace_decay=float(qc.trace_decay),
+        consistent=bool(qc.consistent),
         tr_s=np.zeros(TRACE_SIZE, dtype=np.int64),
         tr_a=np.zeros(TRACE_SIZE, dtype=np.int64),
         tr_e=np.zeros(TRACE_SIZE),

@@ -214,12 +214,16 @@ class PipelineConfig:
         (the event tracker, no map), the planning rewards without shaping, incremental
         pruning with a high LP threshold (ε = 1), and one-step Q-learning from fresh tables
         with the planner's ±1 rewards only, given at the change (no traces, no step cost, no
-        confirmation) over the paper's five wheel commands. ``quick`` gives it the budgets of
-        :meth:`quick`."""
+        confirmation, the standard Bellman operator) over the paper's five wheel commands, with
+        ε = 0.05. ``quick`` gives it the budgets of :meth:`quick`."""
         base = cls.quick(map, seed) if quick else cls.default(map, seed)
         ctl = base.controller
         q = QConfig(
-            actions=((8, 8), (5, 8), (8, 5), (-4, 4), (4, -4)), trace_decay=0.0, step_cost=0.0
+            actions=((8, 8), (5, 8), (8, 5), (-4, 4), (4, -4)),
+            epsilon=0.05,
+            trace_decay=0.0,
+            step_cost=0.0,
+            consistent=False,
         )
         plan = base.plan if quick else PlanConfig(solver="incprune", epsilon=1.0)
         return dataclasses.replace(

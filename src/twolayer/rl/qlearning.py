@@ -60,8 +60,9 @@ class QConfig:
     """Learning rate, in (0, 1]."""
     gamma: float = 0.99
     """Discount per tick, in [0, 1]."""
-    epsilon: float = 0.05
-    """Exploration probability of the ε-greedy choice, in [0, 1]."""
+    epsilon: float = 0.02
+    """Exploration probability of the ε-greedy choice, in [0, 1] (0.02 measured better than
+    0.05 with the consistent operator: docs/notes/2026-12-18-consistent-operator.md)."""
     bins: tuple[float, ...] = (150.0, 600.0)
     """Ascending edges of the per-sensor levels [raw IR units] (see
     :mod:`twolayer.rl.discretise`); ``(len(bins) + 1) ** 8`` table rows."""
@@ -82,6 +83,12 @@ class QConfig:
     step_cost: float = 0.03
     """The learner's reward on every tick without a planner reward is −step_cost [reward
     units] (≥ 0): a module that makes no transition loses value, so ε-greedy moves on."""
+    consistent: bool = True
+    """Whether a step that stays in its table row bootstraps from the action taken rather
+    than the row's best (the consistent Bellman operator, Bellemare et al. 2016, "Increasing
+    the action gap"): one row holds many ticks of one situation (open space above all), and
+    the standard operator there values an action by one tick of it, so the actions' values
+    come out nearly equal (docs/learning.md)."""
 
     def __post_init__(self) -> None:
         acts = tuple((int(a), int(b)) for a, b in self.actions)
@@ -193,6 +200,7 @@ class QTables:
             terminal_on_reward=c.terminal_on_reward,
             step_cost=c.step_cost,
             trace_decay=c.trace_decay,
+            consistent=c.consistent,
         )
 
     @classmethod
@@ -224,6 +232,7 @@ class QTables:
                 terminal_on_reward=bool(data["terminal_on_reward"]),
                 step_cost=float(data["step_cost"]),
                 trace_decay=float(data["trace_decay"]),
+                consistent=bool(data["consistent"]) if "consistent" in data else False,
             )
             q = np.array(data["q"], dtype=np.float64)
         except InputError as e:
@@ -303,6 +312,7 @@ def q_trace_update_nb(
     gamma: float,
     lam: float,
     terminal: bool,
+    consistent: bool,
     tr_s: np.ndarray,
     tr_a: np.ndarray,
     tr_e: np.ndarray,
@@ -312,8 +322,15 @@ def q_trace_update_nb(
     sparsely: ``tr_s``, ``tr_a`` (TRACE_SIZE,) int64 and ``tr_e`` (TRACE_SIZE,) the pairs and
     their eligibilities, ``tr_n`` (1,) int64 how many are live. (s, a) gets eligibility 1,
     every live pair moves by α·δ·e, then e ← γλ·e; pairs below TRACE_FLOOR are dropped, and
-    all of them on a terminal step. Returns the TD error δ."""
-    target = reward if terminal else reward + gamma * _row_max(table[s_next])
+    all of them on a terminal step. With ``consistent`` a step that stays in its row
+    (``s_next == s``) bootstraps from ``table[s, a]`` instead of the row's best. Returns the
+    TD error δ."""
+    if terminal:
+        target = reward
+    elif consistent and s_next == s:
+        target = reward + gamma * table[s, a]
+    else:
+        target = reward + gamma * _row_max(table[s_next])
     delta = target - table[s, a]
     n = tr_n[0]
     found = -1

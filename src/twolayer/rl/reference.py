@@ -77,11 +77,16 @@ def q_trace_update(
     gamma: float,
     lam: float,
     terminal: bool,
+    consistent: bool,
     trace: list[list[float]],
 ) -> float:
     """NumPy reference of :func:`twolayer.rl.qlearning.q_trace_update_nb`; ``trace`` is a
     list of [s, a, e] in insertion order, updated in place."""
-    target = reward if terminal else reward + gamma * float(np.max(table[s_next]))
+    if terminal:
+        target = reward
+    else:
+        after = float(table[s, a]) if consistent and s_next == s else float(np.max(table[s_next]))
+        target = reward + gamma * after
     delta = target - float(table[s, a])
     for entry in trace:
         if entry[0] == s and entry[1] == a:
