@@ -168,35 +168,3 @@ def test_forward_into_a_wall_turns_instead_of_passing_it(world) -> None:
         )
         ends.append(run.end_state)
     assert all(e // 4 == 13 and e % 4 in (1, 3) for e in ends)
-
-
-def test_imitation_tables_choose_the_hand_coded_command_in_every_row() -> None:
-    from twolayer.arch.behaviours import hand_prior_tables
-    from twolayer.rl import QConfig, discretise
-
-    q = QConfig()
-    tables = hand_prior_tables(HandCodedConfig(), q, bonus=0.5)
-    assert tables.q.shape == (3, q.n_rows, len(q.actions))
-    acts = np.asarray(q.actions)
-    # readings in the middle of each level: open space, a wall ahead, a wall on the left
-    cases = {
-        "open": np.zeros(8),
-        "wall ahead": np.array([0, 0, 800, 800, 0, 0, 0, 0.0]),
-        "wall left": np.array([800, 375, 0, 0, 0, 0, 0, 0.0]),
-    }
-    for readings in cases.values():
-        row = int(discretise(readings, q.bins))
-        mids = {0.0: 75.0, 375.0: 375.0, 800.0: (600.0 + 1023.0) / 2}
-        rep = np.array([mids[v] for v in readings])
-        for module in range(3):
-            cmd = np.asarray(hand_command(module, rep))
-            best = int(np.argmin(((acts - cmd) ** 2).sum(axis=1)))
-            assert int(tables.q[module, row].argmax()) == best
-            assert tables.q[module, row, best] == pytest.approx(q.q_init + 0.5)
-    # the turn modules always spin their way; forward goes straight in the open
-    assert np.all(acts[tables.q[1].argmax(axis=1)] == (-4, 4))
-    assert np.all(acts[tables.q[2].argmax(axis=1)] == (4, -4))
-    open_row = int(discretise(np.zeros(8), q.bins))
-    assert tuple(acts[tables.q[0, open_row].argmax()]) == (8, 8)
-    with pytest.raises(InputError, match="bonus"):
-        hand_prior_tables(bonus=-1.0)

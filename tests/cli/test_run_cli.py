@@ -111,7 +111,6 @@ def test_the_paper_profile_is_the_published_system_and_default_the_measured_one(
     # the paper's one-step rule uses the standard operator; the default the consistent one
     assert not paper.controller.q.consistent and default.controller.q.consistent
     assert not paper.estimate.shaping and paper.plan.epsilon == 1.0
-    assert not paper.train.imitate and not default.train.imitate
     # the paper rewards at the change; the default confirms the new state first
     assert paper.controller.tracker.confirm_ticks == 0
     assert default.controller.tracker.confirm_ticks > 0

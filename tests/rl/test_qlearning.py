@@ -65,19 +65,15 @@ def test_epsilon_greedy_frequencies_match_epsilon() -> None:
     assert np.allclose(counts, expected, atol=0.01)
 
 
-def test_fresh_tables_prefer_each_modules_prior_action() -> None:
-    config = QConfig(prior_actions=(0, 3, -1), prior_bonus=0.5, q_init=1.0)
+def test_fresh_tables_prefer_no_action() -> None:
+    config = QConfig(q_init=1.0)
     tables = QTables.initial(config)
     assert tables.q.shape == (3, config.n_rows, config.n_actions)
-    assert np.all(tables.q[0].argmax(axis=1) == 0)
-    assert np.all(tables.q[1].argmax(axis=1) == 3)
-    assert np.all(tables.q[2] == 1.0)
+    assert np.all(tables.q == 1.0)
 
 
 def test_tables_survive_a_save_load_round_trip(tmp_path) -> None:
-    config = QConfig(
-        actions=((5, 5), (-3, 3)), bins=(100.0,), alpha=0.3, epsilon=0.2, prior_actions=(0, 1, 1)
-    )
+    config = QConfig(actions=((5, 5), (-3, 3)), bins=(100.0,), alpha=0.3, epsilon=0.2)
     tables = QTables.initial(config)
     tables.q[:] = np.random.default_rng(3).normal(size=tables.q.shape)
     path = tmp_path / "q.npz"
@@ -109,7 +105,6 @@ def test_loading_a_file_that_is_not_a_table_archive_names_the_file(tmp_path) -> 
         {"actions": ((11, 0),)},
         {"actions": ()},
         {"bins": (5.0, 5.0)},
-        {"prior_actions": (0, 9, 0)},
         {"trace_decay": 1.0},
         {"step_cost": -0.1},
     ],

@@ -23,14 +23,12 @@ from numba import njit
 
 from twolayer.arch.config import HandCodedConfig
 from twolayer.errors import InputError
-from twolayer.rl.qlearning import N_MODULES, QConfig, QTables
 
 __all__ = [
     "Behaviour",
     "HandCodedConfig",
     "hand_command",
     "hand_command_nb",
-    "hand_prior_tables",
     "next_turned_nb",
 ]
 
@@ -160,47 +158,3 @@ def hand_command(
         steer = math.floor(side / 1023.0 * v + hold + 0.5)
         return min(max(v + steer, -10), 10), min(max(v - steer, -10), 10)
     return v, v
-
-
-def _level_values(edges: tuple[float, ...]) -> np.ndarray:
-    """A representative reading of each discretisation level: the middle of its interval
-    (the top level's interval ends at 1023)."""
-    bounds = [0.0, *edges, 1023.0]
-    return (np.array(bounds[:-1]) + np.array(bounds[1:])) / 2.0
-
-
-def hand_prior_tables(
-    hand: HandCodedConfig | None = None, q: QConfig | None = None, bonus: float = 0.3
-) -> QTables:
-    """Q-tables whose greedy actions imitate the hand-coded behaviours.
-
-    For every table row, the readings are the middles of the row's levels (sensor k at
-    level ``(row // B^k) % B``, see :mod:`twolayer.rl.discretise`); each module's greedy
-    action is the action of ``q.actions`` nearest (Euclidean in (left, right), the first of
-    equals) to the hand-coded command of its behaviour for those readings (on the first tick
-    of an activation). Every entry starts at ``q.q_init``, that action at ``q_init + bonus``:
-    an untrained module then acts like the hand-coded behaviour, and the planner's rewards
-    (±1) overturn a choice only after repeated failures.
-    """
-    hand = HandCodedConfig() if hand is None else hand
-    q = QConfig() if q is None else q
-    if not (math.isfinite(bonus) and bonus >= 0.0):
-        raise InputError(f"the imitation bonus must be >= 0, got {bonus}")
-    values = _level_values(q.bins)
-    base = len(values)
-    n_rows = q.n_rows
-    rows = np.arange(n_rows)
-    levels = np.stack([(rows // base**k) % base for k in range(8)], axis=1)
-    readings = values[levels]
-    acts = np.asarray(q.actions, dtype=float)
-    table = np.full((N_MODULES, n_rows, len(acts)), q.q_init)
-    for module in range(N_MODULES):
-        cache: dict[tuple[int, int], int] = {}
-        for row in range(n_rows):
-            cmd = hand_command(module, readings[row], hand)
-            best = cache.get(cmd)
-            if best is None:
-                best = int(np.argmin(((acts - np.asarray(cmd, dtype=float)) ** 2).sum(axis=1)))
-                cache[cmd] = best
-            table[module, row, best] += bonus
-    return QTables(table, q)

@@ -45,7 +45,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -54,7 +53,6 @@ from typing import Any
 import numpy as np
 
 from twolayer.arch.adapt import AdaptConfig, EventCounts
-from twolayer.arch.behaviours import hand_prior_tables
 from twolayer.arch.collect import CollectConfig, collect, save_runs
 from twolayer.arch.config import CoderConfig, ControllerConfig, TrackerKind
 from twolayer.arch.estimate import EstimateConfig, EstimatedModel, estimate, load_model, save_model
@@ -119,25 +117,19 @@ class TrainConfig:
         max_ticks: ticks of one attempt before it gives up.
         max_restarts: restarts of a failed attempt within a pass (0: move on to the next
             start; the next pass tries again).
-        imitate: whether the tables start from the hand-coded behaviours
-            (:func:`twolayer.arch.behaviours.hand_prior_tables`) rather than from the
-            learner's constant priors (``QTables.initial``).
-        imitation_bonus: the head start of the imitated action (≥ 0).
+
+    Training always starts from fresh tables (``QTables.initial``: no action preferred).
     """
 
     passes: int = 10
     max_ticks: int = 5000
     max_restarts: int = 0
-    imitate: bool = False
-    imitation_bonus: float = 0.5
 
     def __post_init__(self) -> None:
         if self.passes < 0:
             raise InputError(f"passes must be >= 0, got {self.passes}")
         if self.max_ticks < 1:
             raise InputError(f"max_ticks must be >= 1, got {self.max_ticks}")
-        if not (math.isfinite(self.imitation_bonus) and self.imitation_bonus >= 0.0):
-            raise InputError(f"imitation_bonus must be >= 0, got {self.imitation_bonus}")
 
 
 @dataclass(frozen=True)
@@ -230,7 +222,6 @@ class PipelineConfig:
             base,
             estimate=dataclasses.replace(base.estimate, shaping=False),
             plan=plan,
-            train=dataclasses.replace(base.train, imitate=False),
             controller=dataclasses.replace(
                 ctl,
                 tracker=dataclasses.replace(ctl.tracker, kind=TrackerKind.EVENT, confirm_ticks=0),
@@ -565,10 +556,7 @@ def train_stage(
     world = world if world is not None else _world(config)
     model, policy, ctl = load_inputs(out, config)
     tc = config.train
-    if tc.imitate:
-        tables = hand_prior_tables(ctl.hand, ctl.q, tc.imitation_bonus)
-    else:
-        tables = QTables.initial(ctl.q)
+    tables = QTables.initial(ctl.q)
     controller = Controller(model.event_model(), policy, "rl", tables, ctl)
     for p in progress_bar(range(tc.passes), desc="train", unit="pass", enabled=progress):
         seed = np.random.SeedSequence(config.seed, spawn_key=(STAGE_TRAIN, p))

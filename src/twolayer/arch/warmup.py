@@ -42,11 +42,11 @@ def compile_kernels(*, collect_only: bool = False) -> None:
     """Call every loop kernel once (compiling it, or loading it from the cache): a
     one-tick collection run from state 0 of the empty map, then (unless ``collect_only``)
     one-tick episodes of the hand-coded and the RL controller, recorded and not."""
-    from twolayer.arch.behaviours import hand_prior_tables
     from twolayer.arch.collect import CollectConfig, collect
     from twolayer.arch.estimate import estimate
     from twolayer.arch.pipeline import Controller, PipelineConfig
     from twolayer.pomdp import AlphaVectorPolicy
+    from twolayer.rl.qlearning import QTables
     from twolayer.sim import load_map
     from twolayer.sim.faults import Faults
 
@@ -64,7 +64,7 @@ def compile_kernels(*, collect_only: bool = False) -> None:
     # Two vectors: the loop copies them into a writable array, as it does for real policies
     # (one vector would reach the kernel read-only: another specialisation).
     policy = AlphaVectorPolicy(np.zeros((2, world.n_states)), np.zeros(2, dtype=np.int64))
-    tables = hand_prior_tables(ctl.hand, ctl.q, 0.5)
+    tables = QTables.initial(ctl.q)
     rng = np.random.default_rng(0)
     pose = world.sample_pose(0, rng)
     for low, q in (("rl", tables), ("hand", None)):

@@ -68,11 +68,6 @@ class QConfig:
     :mod:`twolayer.rl.discretise`); ``(len(bins) + 1) ** 8`` table rows."""
     q_init: float = 0.0
     """Initial value of every entry [reward units]."""
-    prior_actions: tuple[int, int, int] = (-1, -1, -1)
-    """Per module (forward, left, right), the index of an action that starts with
-    ``q_init + prior_bonus`` (the greedy choice of an untrained module), or −1 for none."""
-    prior_bonus: float = 0.01
-    """That head start [reward units] (≥ 0)."""
     terminal_on_reward: bool = True
     """Whether a non-zero reward ends the module's episode (no bootstrap on that update)."""
     trace_decay: float = 0.95
@@ -109,23 +104,10 @@ class QConfig:
         object.__setattr__(self, "bins", tuple(float(b) for b in check_edges(self.bins)))
         if not math.isfinite(self.q_init):
             raise InputError(f"QConfig.q_init must be finite, got {self.q_init}")
-        if len(self.prior_actions) != N_MODULES:
-            raise InputError(
-                f"QConfig.prior_actions needs one entry per module ({N_MODULES}), "
-                f"got {self.prior_actions!r}"
-            )
-        for p in self.prior_actions:
-            if not -1 <= int(p) < len(acts):
-                raise InputError(
-                    f"QConfig.prior_actions: {p} is not an action index (0..{len(acts) - 1}) or −1"
-                )
-        object.__setattr__(self, "prior_actions", tuple(int(p) for p in self.prior_actions))
         if not 0.0 <= self.trace_decay < 1.0:
             raise InputError(f"QConfig.trace_decay must be in [0, 1), got {self.trace_decay}")
         if not (math.isfinite(self.step_cost) and self.step_cost >= 0.0):
             raise InputError(f"QConfig.step_cost must be >= 0, got {self.step_cost}")
-        if not (math.isfinite(self.prior_bonus) and self.prior_bonus >= 0.0):
-            raise InputError(f"QConfig.prior_bonus must be >= 0, got {self.prior_bonus}")
 
     @property
     def n_actions(self) -> int:
@@ -167,13 +149,9 @@ class QTables:
 
     @classmethod
     def initial(cls, config: QConfig | None = None) -> QTables:
-        """Fresh tables: ``q_init`` everywhere plus ``prior_bonus`` on each prior action."""
+        """Fresh tables: ``q_init`` everywhere (no action preferred)."""
         config = QConfig() if config is None else config
-        q = np.full((N_MODULES, config.n_rows, config.n_actions), config.q_init)
-        for module, a in enumerate(config.prior_actions):
-            if a >= 0:
-                q[module, :, a] += config.prior_bonus
-        return cls(q, config)
+        return cls(np.full((N_MODULES, config.n_rows, config.n_actions), config.q_init), config)
 
     def table(self, module: int) -> np.ndarray:
         """Module ``module``'s table, a view of shape (n_rows, n_actions)."""
@@ -195,8 +173,6 @@ class QTables:
             gamma=c.gamma,
             epsilon=c.epsilon,
             q_init=c.q_init,
-            prior_actions=np.array(c.prior_actions, dtype=np.int64),
-            prior_bonus=c.prior_bonus,
             terminal_on_reward=c.terminal_on_reward,
             step_cost=c.step_cost,
             trace_decay=c.trace_decay,
@@ -213,7 +189,7 @@ class QTables:
         """
         p = Path(path)
         keys: tuple[str, ...] = ("actions", "alpha", "gamma", "epsilon", "bins", "q_init")
-        keys += ("prior_actions", "prior_bonus", "terminal_on_reward", "step_cost", "trace_decay")
+        keys += ("terminal_on_reward", "step_cost", "trace_decay")
         keys += ("q",)
         try:
             data = read_npz(p, "a Q-table archive", keys)
@@ -227,8 +203,6 @@ class QTables:
                 epsilon=float(data["epsilon"]),
                 bins=tuple(float(b) for b in data["bins"]),
                 q_init=float(data["q_init"]),
-                prior_actions=_triple(data["prior_actions"]),
-                prior_bonus=float(data["prior_bonus"]),
                 terminal_on_reward=bool(data["terminal_on_reward"]),
                 step_cost=float(data["step_cost"]),
                 trace_decay=float(data["trace_decay"]),
@@ -245,13 +219,6 @@ class QTables:
             return cls(q, config)
         except InputError as e:
             raise InputError(e.message, path=str(p)) from None
-
-
-def _triple(values: np.ndarray) -> tuple[int, int, int]:
-    v = [int(x) for x in np.asarray(values).ravel()]
-    if len(v) != N_MODULES:
-        raise InputError(f"prior_actions must hold {N_MODULES} entries, got {len(v)}")
-    return (v[0], v[1], v[2])
 
 
 @njit(cache=True, inline="always")
