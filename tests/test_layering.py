@@ -2,8 +2,9 @@
 
 ``sim`` and ``pomdp`` import nothing else of the package; ``rl`` only ``sim``; ``arch`` joins
 ``sim``, ``pomdp`` and ``rl``; ``experiments`` uses ``arch`` (and what it builds on); ``cli``
-sits on top. ``twolayer.errors`` is a leaf (it imports nothing) that every layer may use;
-``twolayer.outdir`` (output folders and files) uses only it and serves ``arch`` and above.
+sits on top. ``twolayer.errors`` and ``twolayer.stamps`` are leaves (they import nothing)
+that every layer may use; ``twolayer.outdir`` (output folders and files) uses only them and
+serves ``arch`` and above.
 """
 
 from __future__ import annotations
@@ -15,15 +16,19 @@ import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "twolayer"
 
+LEAVES = {"errors", "stamps"}
+"""Modules that import nothing of the package and that every layer may use."""
+
 ALLOWED: dict[str, set[str]] = {
     "errors": set(),
-    "outdir": {"errors"},
-    "sim": {"errors"},
-    "pomdp": {"errors"},
-    "rl": {"errors", "sim"},
-    "arch": {"errors", "outdir", "sim", "pomdp", "rl"},
-    "experiments": {"errors", "outdir", "sim", "pomdp", "rl", "arch"},
-    "cli": {"errors", "outdir", "sim", "pomdp", "rl", "arch", "experiments", "__init__"},
+    "stamps": set(),
+    "outdir": {*LEAVES},
+    "sim": {*LEAVES},
+    "pomdp": {*LEAVES},
+    "rl": {*LEAVES, "sim"},
+    "arch": {*LEAVES, "outdir", "sim", "pomdp", "rl"},
+    "experiments": {*LEAVES, "outdir", "sim", "pomdp", "rl", "arch"},
+    "cli": {*LEAVES, "outdir", "sim", "pomdp", "rl", "arch", "experiments", "__init__"},
 }
 
 

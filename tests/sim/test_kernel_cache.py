@@ -45,6 +45,9 @@ def test_every_cached_kernel_of_sim_arch_and_rl_is_keyed_on_every_kernel_source(
 
 
 def test_the_pomdp_kernels_keep_numbas_own_stamp() -> None:
+    from twolayer.pomdp.solvers import _compiled, sarsop  # noqa: F401
+
+    _compiled.use_jit()  # the point-based kernels become numba's dispatchers on first use
     dispatchers = _cached_dispatchers("pomdp.solvers")
     assert dispatchers
     assert not any(

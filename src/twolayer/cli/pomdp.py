@@ -10,8 +10,11 @@ for the policy written with it). Formats are chosen by the file names' suffixes.
 :class:`~twolayer.errors.InputError`, which :func:`twolayer.cli.main` prints on one line with
 exit code 2.
 
+``compile`` builds SARSOP's kernels ahead of time (:mod:`twolayer.pomdp.solvers._compiled`).
+
 numpy, scipy and numba are imported inside the commands (``pomdp info`` of a small dense
-model loads neither scipy nor numba), so that the command line starts quickly.
+model loads neither scipy nor numba, nor does a SARSOP solve once ``compile`` has run), so
+that the command line starts quickly.
 """
 
 from __future__ import annotations
@@ -278,6 +281,29 @@ _positive_int = at_least(1)
 _positive_float = positive_number
 
 
+def _compile(args: argparse.Namespace) -> int:
+    from twolayer.pomdp.solvers import _compiled
+
+    path = _compiled.module_path()
+    if path.is_file() and not args.force:
+        print(f"up to date: {path}")
+        return 0
+    print(
+        f"compiling SARSOP's kernels ahead of time (about 40 s of CPU) into {path.parent}",
+        flush=True,
+    )
+    start = time.process_time()
+    try:
+        built = _compiled.build()
+    except Exception as exc:  # numba.pycc's and the C compiler's errors have no common base
+        raise InputError(
+            f"compiling ahead of time failed ({type(exc).__name__}: {exc}); solves keep "
+            "using numba's JIT kernels"
+        ) from exc
+    print(f"wrote         {built} ({time.process_time() - start:.1f} s of CPU)")
+    return 0
+
+
 def register(groups: argparse._SubParsersAction) -> None:
     parser = groups.add_parser(
         "pomdp",
@@ -359,3 +385,15 @@ def register(groups: argparse._SubParsersAction) -> None:
         "--model", metavar="NAME", help="model file name recorded in a .policy (default: none)"
     )
     p.set_defaults(func=_convert)
+
+    p = sub.add_parser(
+        "compile",
+        help="compile SARSOP's kernels ahead of time (solves then skip numba's start-up)",
+        description="Build the extension module of the kernels that a SARSOP solve calls "
+        "(numba.pycc; needs a C compiler, about 40 s of CPU) into $TWOLAYER_CACHE_DIR "
+        "(default ~/.cache/twolayer), named by the hash of the kernels' sources. Later "
+        "processes load it instead of importing numba and loading its cached kernels; "
+        "after a change to those sources it is not used until it is built again.",
+    )
+    p.add_argument("--force", action="store_true", help="build even if it is up to date")
+    p.set_defaults(func=_compile)

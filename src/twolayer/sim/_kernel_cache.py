@@ -21,11 +21,12 @@ import ``twolayer.sim`` first.
 from __future__ import annotations
 
 import functools
-import hashlib
 from pathlib import Path
 from typing import Any
 
 from numba.core import caching
+
+from twolayer.stamps import file_stamp
 
 __all__ = ["GUARDED_PACKAGES", "install", "kernel_sources", "source_stamp"]
 
@@ -50,20 +51,8 @@ def kernel_sources(root: Path = _ROOT) -> tuple[Path, ...]:
 
 def source_stamp(root: Path = _ROOT) -> tuple[str, ...]:
     """The cache stamp of every guarded function under ``root``: the SHA-256 of each kernel
-    source file (:func:`kernel_sources`), by name."""
-    return tuple(_file_hash(p, *_stat(p)) for p in kernel_sources(root))
-
-
-def _stat(path: Path) -> tuple[float, int]:
-    st = path.stat()
-    return st.st_mtime, st.st_size
-
-
-@functools.lru_cache(maxsize=256)
-def _file_hash(path: Path, mtime: float, size: int) -> str:
-    """``path``'s name and SHA-256 (memoised on its modification time and size)."""
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()
-    return f"{path.parent.name}/{path.name}:{digest}"
+    source file (:func:`kernel_sources`), by name (:func:`twolayer.stamps.file_stamp`)."""
+    return tuple(file_stamp(p) for p in kernel_sources(root))
 
 
 def _guarded(py_file: str) -> bool:

@@ -26,7 +26,6 @@ from __future__ import annotations
 import xml.parsers.expat
 from collections.abc import Iterator
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
@@ -196,6 +195,10 @@ def read_appl_policy(path: str | Path) -> AlphaVectorPolicy:
 
 
 def _head(policy: AlphaVectorPolicy, model: str) -> str:
+    # Imported here: xml.sax.saxutils loads urllib.request (20-30 ms), which reading a
+    # model or writing another format never needs.
+    from xml.sax.saxutils import quoteattr
+
     n_k, n_s = policy.vectors.shape
     return (
         '<?xml version="1.0" encoding="ISO-8859-1"?>\n'

@@ -17,9 +17,9 @@ from __future__ import annotations
 import time
 from typing import NamedTuple
 
-import numba
 import numpy as np
 
+from twolayer.pomdp.solvers._compiled import kernel
 from twolayer.pomdp.solvers._pointbased import (
     AlphaSet,
     KernelModel,
@@ -102,10 +102,9 @@ class _Layout(NamedTuple):
     end of the array."""
 
 
-@numba.njit(cache=True)
-def _layout(n_a: int, n_s: int, n_z: int) -> _Layout:
+def _layout_of(n_a: int, n_s: int, n_z: int) -> _Layout:
     """The offsets of :class:`Work` for a model of these sizes: the results first (see
-    :func:`results`), then the work space."""
+    :func:`results`), then the work space (:data:`_layout` in the kernels)."""
     m = n_a * n_z + 1
     cols = 4 * m + 4
     mark = cols + n_a * n_s + 2 * n_s
@@ -137,11 +136,15 @@ def _layout(n_a: int, n_s: int, n_z: int) -> _Layout:
     )
 
 
+_layout = kernel(_layout_of)
+""":func:`_layout_of` for the kernels."""
+
+
 def make_work(pm: PointModel) -> Work:
     """The scratch arrays of :class:`Work` for ``pm``."""
     n_a, n_s, n_z = pm.n_actions, pm.n_states, pm.n_observations
     cap = min((n_a * n_z + 1) * n_s, _TABLE_CAP)
-    lay = _layout(n_a, n_s, n_z)
+    lay = _layout_of(n_a, n_s, n_z)
     ints = np.zeros(lay.nz + cap, dtype=np.int64)
     ints[lay.pos : lay.pos + n_s] = -1
     return Work(ints=ints, floats=np.zeros(lay.tables + 2 * cap))
@@ -165,7 +168,7 @@ def results(
     )
 
 
-@numba.njit(cache=True)
+@kernel
 def _predict_into(
     b_idx: np.ndarray,
     b_val: np.ndarray,
@@ -208,7 +211,7 @@ _BLAS_MIN = 4096
 children is one BLAS product."""
 
 
-@numba.njit(cache=True)
+@kernel
 def _saw_points(
     order: np.ndarray,
     first: int,
@@ -282,7 +285,7 @@ def _saw_points(
             fw[o_dip + c] = min(fw[o_dip + c], fw[o_ratio + c] * d)
 
 
-@numba.njit(cache=True)
+@kernel
 def _nonzero_lists(
     iw: np.ndarray,
     tab: np.ndarray,
@@ -305,7 +308,7 @@ def _nonzero_lists(
         iw[lay.nz_ptr + u + 1] = n_nz
 
 
-@numba.njit(cache=True)
+@kernel
 def _finish(iw: np.ndarray, fw: np.ndarray, n_a: int, n_z: int, n_c: int, discount: float) -> None:
     """The upper bounds ``c . τ + dip`` of the children from their dips, then both ``Q``
     bounds, into the results part of :class:`Work`."""
@@ -325,7 +328,7 @@ def _finish(iw: np.ndarray, fw: np.ndarray, n_a: int, n_z: int, n_c: int, discou
         fw[o_qup + a] = q_up
 
 
-@numba.njit(cache=True)
+@kernel
 def _lookahead_kernel(
     b_idx: np.ndarray,
     b_val: np.ndarray,
@@ -530,7 +533,7 @@ def _lookahead_kernel(
     _finish(iw, fw, n_a, n_z, n_c, discount)
 
 
-@numba.njit(cache=True)
+@kernel
 def _lookahead_copy(
     b_idx: np.ndarray,
     b_val: np.ndarray,
@@ -576,7 +579,7 @@ def _lookahead_copy(
     return iw[:m].copy(), fw[: 3 * m + 3 * n_a].copy()
 
 
-@numba.njit(cache=True)
+@kernel
 def _corner_round(
     states: np.ndarray,
     t_indptr: np.ndarray,
@@ -654,7 +657,7 @@ def _corner_round(
     return lowered
 
 
-@numba.njit(cache=True)
+@kernel
 def _points_by_state(
     indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, n: int, n_s: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

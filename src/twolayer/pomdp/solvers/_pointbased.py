@@ -33,16 +33,19 @@ made dense.
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
-import numba
 import numpy as np
-import scipy.sparse as sp
 
 from twolayer.errors import InputError
 from twolayer.pomdp.model import POMDP
+from twolayer.pomdp.solvers._compiled import kernel
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 __all__ = [
     "AlphaSet",
@@ -105,8 +108,6 @@ class PointModel:
     discount: float
     R: np.ndarray
     """(A, S) expected rewards."""
-    T: tuple[sp.csr_array, ...]
-    """Per-action (S, S) CSR transitions ``T[a][s, s']``."""
     t_indptr: np.ndarray
     """CSR row pointers of ``[T[0] | ... | T[A-1]]``, (S+1,)."""
     t_indices: np.ndarray
@@ -124,6 +125,36 @@ class PointModel:
     """CSR values ``O[a, s', o]`` of those rows."""
     start: np.ndarray
     """(S,) start belief."""
+    sparse_T: tuple[sp.csr_array, ...] | None = None
+    """A sparse model's per-action CSR transitions as :func:`prepare` made them (None for a
+    dense model: :attr:`T` makes them from the stacked arrays on first use)."""
+
+    @functools.cached_property
+    def T(self) -> tuple[sp.csr_array, ...]:
+        """Per-action (S, S) CSR transitions ``T[a][s, s']``.
+
+        Of a dense model they are made on first use (the SARSOP solve never needs them, and
+        so never imports scipy), from the stacked arrays: the entries of ``T[a]`` in the
+        order of ``scipy.sparse.csr_array(model.T[a])``, with its index type.
+        """
+        if self.sparse_T is not None:
+            return self.sparse_T
+        import scipy.sparse as sp
+
+        n_s = self.n_states
+        rows = np.repeat(np.arange(n_s), np.diff(self.t_indptr))
+        act = self.t_indices // n_s
+        out = []
+        for a in range(self.n_actions):
+            keep = act == a
+            # scipy's index type for these sizes: int32 when it holds them.
+            big = max(int(keep.sum()), n_s) > np.iinfo(np.int32).max
+            kind = np.int64 if big else np.int32
+            indptr = np.zeros(n_s + 1, dtype=kind)
+            np.cumsum(np.bincount(rows[keep], minlength=n_s), out=indptr[1:])
+            indices = (self.t_indices[keep] - a * n_s).astype(kind)
+            out.append(sp.csr_array((self.t_data[keep], indices, indptr), shape=(n_s, n_s)))
+        return tuple(out)
 
     @property
     def kernel(self) -> KernelModel:
@@ -166,31 +197,48 @@ def prepare(model: POMDP) -> PointModel:
             f"model too large for the point-based solvers: A·S·Z = {n_a * n_s * n_z} "
             f"observation entries (limit {_MAX_DENSE_OBSERVATIONS})"
         )
-    T = tuple(sp.csr_array(model.T[a]) for a in range(n_a))
-    stacked = sp.csr_array(sp.hstack(T, format="csr"))
-    stacked.sort_indices()
-    O = np.empty((n_a, n_s, n_z))
-    for a in range(n_a):
-        m = model.O[a]
-        O[a] = m.toarray() if sp.issparse(m) else np.asarray(m)
-    o_rows = sp.csr_array(O.reshape(n_a * n_s, n_z))
-    o_rows.sort_indices()
+    sparse_T = None
+    if model.is_sparse:
+        import scipy.sparse as sp
+
+        sparse_T = tuple(sp.csr_array(model.T[a]) for a in range(n_a))
+        stacked = sp.csr_array(sp.hstack(sparse_T, format="csr"))
+        stacked.sort_indices()
+        t_indptr, t_indices, t_data = stacked.indptr, stacked.indices, stacked.data
+        O = np.empty((n_a, n_s, n_z))
+        for a in range(n_a):
+            O[a] = model.O[a].toarray()
+    else:
+        # [T[0] | ... | T[A-1]] as rows s of (a, s'): the entries in scipy's order.
+        dense_t = np.asarray(model.T).transpose(1, 0, 2).reshape(n_s, n_a * n_s)
+        t_indptr, t_indices, t_data = _dense_csr(dense_t)
+        O = np.array(model.O, dtype=np.float64)
+    o_indptr, o_indices, o_data = _dense_csr(O.reshape(n_a * n_s, n_z))
     return PointModel(
         n_states=n_s,
         n_actions=n_a,
         n_observations=n_z,
         discount=model.discount,
         R=np.asarray(model.R, dtype=np.float64),
-        T=T,
-        t_indptr=stacked.indptr.astype(np.int64),
-        t_indices=stacked.indices.astype(np.int64),
-        t_data=stacked.data.astype(np.float64),
+        t_indptr=t_indptr.astype(np.int64),
+        t_indices=t_indices.astype(np.int64),
+        t_data=t_data.astype(np.float64),
         O=O,
-        o_indptr=o_rows.indptr.astype(np.int64),
-        o_indices=o_rows.indices.astype(np.int64),
-        o_data=o_rows.data.astype(np.float64),
+        o_indptr=o_indptr,
+        o_indices=o_indices,
+        o_data=o_data,
         start=np.asarray(model.start, dtype=np.float64),
+        sparse_T=sparse_T,
     )
+
+
+def _dense_csr(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """CSR ``(indptr, indices, data)`` (int64, int64, float64) of a dense 2-D array: the
+    entries of ``scipy.sparse.csr_array(matrix)``, in its order, without scipy."""
+    rows, cols = np.nonzero(matrix)
+    indptr = np.zeros(matrix.shape[0] + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=matrix.shape[0]), out=indptr[1:])
+    return indptr, cols.astype(np.int64), matrix[rows, cols].astype(np.float64)
 
 
 def sparse_belief(belief: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -231,7 +279,7 @@ def blind_lower_bound(
     return alpha
 
 
-@numba.njit(cache=True)
+@kernel
 def _blind_kernel(
     model: KernelModel,
     alpha: np.ndarray,
@@ -312,7 +360,7 @@ def mdp_upper_bound(
     return q, sweeps, residual
 
 
-@numba.njit(cache=True)
+@kernel
 def _fib_kernel(model: KernelModel, alpha_t: np.ndarray, discount: float) -> np.ndarray:
     """One sweep of the fast informed bound (``reference.fib_backup``) over the stacked CSR
     transitions; ``alpha_t`` is (S, A).
@@ -381,7 +429,7 @@ def fib_upper_bound(
     return alpha, sweeps, residual
 
 
-@numba.njit(cache=True)
+@kernel
 def _fib_sweeps(
     model: KernelModel,
     alpha: np.ndarray,
@@ -404,7 +452,7 @@ def _fib_sweeps(
 
 
 # ---- successors of one belief ----------------------------------------------------------
-@numba.njit(cache=True)
+@kernel
 def _predict_stacked(
     b_idx: np.ndarray,
     b_val: np.ndarray,
@@ -517,7 +565,7 @@ def backed_vector(
     )
 
 
-@numba.njit(cache=True)
+@kernel
 def _backed_kernel(
     indptr: np.ndarray,
     indices: np.ndarray,
@@ -547,7 +595,7 @@ def _backed_kernel(
 
 
 # ---- the sawtooth upper bound ------------------------------------------------------------
-@numba.njit(cache=True)
+@kernel
 def _sawtooth_kernel(
     states: np.ndarray,
     weights: np.ndarray,
@@ -600,7 +648,7 @@ def _sawtooth_kernel(
     return out + dip
 
 
-@numba.njit(cache=True)
+@kernel
 def _undominated_points(
     indptr: np.ndarray,
     indices: np.ndarray,
@@ -960,7 +1008,7 @@ def _argmax_by_blocks(mat: sp.csr_array, vt: np.ndarray, k: int, block: int = 25
     return best_idx
 
 
-@numba.njit(cache=True)
+@kernel
 def _respace_rows(flat: np.ndarray, n_rows: int, old: int, new: int, k: int) -> None:
     """Move the first ``k`` entries of each row of a C-ordered (n_rows, old) array, stored
     flat in ``flat``, to where they lie with rows of ``new`` entries (in place).
@@ -1004,6 +1052,8 @@ def backup_lower(
 
 def belief_matrix(beliefs: list[tuple[np.ndarray, np.ndarray]], n_states: int) -> sp.csr_array:
     """The sparse beliefs as the rows of an (N, S) CSR matrix."""
+    import scipy.sparse as sp
+
     rows = np.repeat(np.arange(len(beliefs)), [idx.shape[0] for idx, _ in beliefs])
     cols = np.concatenate([idx for idx, _ in beliefs])
     vals = np.concatenate([val for _, val in beliefs])

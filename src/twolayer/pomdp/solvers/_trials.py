@@ -16,6 +16,10 @@ arrays:
 
 The kernels never allocate storage that outlives them: :class:`SearchState` reserves room
 for the most that one call can add before making it, and reads the new sizes back after.
+Python calls two entries, :func:`_trial_entry` and :func:`_sweep_entry`, with the search's
+arrays one by one; they make of them the structure the kernels pass around
+(:class:`~._search.Search`, numba's only), so that the same entries can also be compiled
+ahead of time (:mod:`._compiled`).
 :func:`twolayer.pomdp.reference.sarsop_trial` and
 :func:`~twolayer.pomdp.reference.sarsop_sweep` are the same trial and sweep written with the
 NumPy building blocks (:class:`~._lookahead.Lookahead`, :func:`~._pointbased.backed_vector`,
@@ -27,13 +31,11 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numba
 import numpy as np
-from numba.core import types
-from numba.experimental import structref
 
+from twolayer.pomdp.solvers._compiled import kernel, numba_only
 from twolayer.pomdp.solvers._lookahead import (
     Lookahead,
     _finish,
@@ -44,6 +46,9 @@ from twolayer.pomdp.solvers._lookahead import (
     _saw_points,
 )
 from twolayer.pomdp.solvers._pointbased import AlphaSet, PointModel, grown
+
+if TYPE_CHECKING:
+    from twolayer.pomdp.solvers._search import Search
 
 __all__ = ["NO_LIMIT", "SearchState", "Tree", "Visited"]
 
@@ -76,174 +81,12 @@ _SLOT_FLOATS_CAP = 1 << 21
 _ROUND = 1e11
 """Belief values are compared rounded to 11 digits: ``rint(x · 1e11)``, as ``np.round``."""
 
-
-@structref.register
-class _SearchType(types.StructRef):
-    """numba's type of :class:`Search`."""
-
-    def preprocess_fields(self, fields: Any) -> tuple[tuple[str, Any], ...]:
-        return tuple((name, types.unliteral(typ)) for name, typ in fields)
-
-
-class Search(structref.StructRefProxy):
-    """Everything a trial or sweep kernel reads and updates, as one record held by reference.
-
-    The kernels pass it from helper to helper. A numba record of arrays (a NamedTuple) is
-    handed over by value, and a function that passes one on to a call that can raise counts
-    a reference to each of its arrays on the way in and out: about 25 ns per array, so 1 µs
-    per call for these 37 arrays, as much as a small model's whole look-ahead. A structure
-    held by reference is one pointer and one count. Its fields, in order:
-
-    * the model's arrays (:class:`~._pointbased.KernelModel`, stacked transitions ``t_*``,
-      observations ``obs`` and their rows ``o_*``, rewards ``rew``) and ``t_seg`` (S, A+1):
-      row ``s`` of the stacked transitions holds action ``a``'s entries at positions
-      ``t_seg[s, a] : t_seg[s, a + 1]``;
-    * the bounds: the informed bound ``fib_t`` (S, A), the lower bound's vectors ``vt``
-      (S, capacity) and their ``actions``, the sawtooth's ``corner`` and points ``p_*``
-      (:class:`~._pointbased.PointSet`; ``p_of_node``: each node's point, ``-1``: none);
-    * the belief tree (:class:`Tree`): beliefs ``b_ptr``/``b_idx``/``b_val``, their keys
-      ``b_key`` and the table ``slots`` of nodes by key; the edges ``edge_key`` (``node ·
-      A·Z + a·Z + o``, ``-1``: empty) and ``edge_child``;
-    * the simulated beliefs ``v_*`` (:class:`Visited`);
-    * the look-ahead's work space ``iw``/``fw`` (:class:`~._lookahead.Work`);
-    * the current trial's look-ahead snapshots: ``slot_of`` (the node's snapshot, ``-1``:
-      none), ``slot_meta`` (slots, 7) (offsets into ``slot_ints`` and ``slot_floats``,
-      columns ``n_c``, states ``n_u``, the vectors and the log entries it has seen, node),
-      ``slot_ints`` (states, columns' children, best vectors), ``slot_floats`` (tables ``w``
-      (states × columns), per-child and per-column values), ``log`` (the points set or
-      lowered in the trial, in order);
-    * ``sizes`` (_N_SIZES,) int64: nodes, their entries, edges, vectors, points, their
-      entries, simulated beliefs, their entries, backups, look-aheads, then the current
-      trial's snapshots, their ints and floats, log entries, and the refreshed look-aheads.
-    """
-
-    t_indptr: np.ndarray
-    t_indices: np.ndarray
-    t_data: np.ndarray
-    obs: np.ndarray
-    o_indptr: np.ndarray
-    o_indices: np.ndarray
-    o_data: np.ndarray
-    rew: np.ndarray
-    t_seg: np.ndarray
-    fib_t: np.ndarray
-    vt: np.ndarray
-    actions: np.ndarray
-    corner: np.ndarray
-    p_indptr: np.ndarray
-    p_indices: np.ndarray
-    p_data: np.ndarray
-    p_inv: np.ndarray
-    p_delta: np.ndarray
-    p_of_node: np.ndarray
-    b_ptr: np.ndarray
-    b_idx: np.ndarray
-    b_val: np.ndarray
-    b_key: np.ndarray
-    slots: np.ndarray
-    edge_key: np.ndarray
-    edge_child: np.ndarray
-    v_ptr: np.ndarray
-    v_idx: np.ndarray
-    v_val: np.ndarray
-    iw: np.ndarray
-    fw: np.ndarray
-    slot_of: np.ndarray
-    slot_meta: np.ndarray
-    slot_ints: np.ndarray
-    slot_floats: np.ndarray
-    log: np.ndarray
-    sizes: np.ndarray
-
-
-structref.define_proxy(Search, _SearchType, list(Search.__annotations__))
-
-
-@numba.njit(cache=True)
-def _new_search(
-    t_indptr: np.ndarray,
-    t_indices: np.ndarray,
-    t_data: np.ndarray,
-    obs: np.ndarray,
-    o_indptr: np.ndarray,
-    o_indices: np.ndarray,
-    o_data: np.ndarray,
-    rew: np.ndarray,
-    t_seg: np.ndarray,
-    fib_t: np.ndarray,
-    vt: np.ndarray,
-    actions: np.ndarray,
-    corner: np.ndarray,
-    p_indptr: np.ndarray,
-    p_indices: np.ndarray,
-    p_data: np.ndarray,
-    p_inv: np.ndarray,
-    p_delta: np.ndarray,
-    p_of_node: np.ndarray,
-    b_ptr: np.ndarray,
-    b_idx: np.ndarray,
-    b_val: np.ndarray,
-    b_key: np.ndarray,
-    slots: np.ndarray,
-    edge_key: np.ndarray,
-    edge_child: np.ndarray,
-    v_ptr: np.ndarray,
-    v_idx: np.ndarray,
-    v_val: np.ndarray,
-    iw: np.ndarray,
-    fw: np.ndarray,
-    slot_of: np.ndarray,
-    slot_meta: np.ndarray,
-    slot_ints: np.ndarray,
-    slot_floats: np.ndarray,
-    log: np.ndarray,
-    sizes: np.ndarray,
-) -> Search:
-    """A :class:`Search` of these arrays, built in compiled code so that its constructor is
-    cached (``Search(...)`` from Python compiles one anew in every process: 0.5 s)."""
-    return Search(
-        t_indptr,
-        t_indices,
-        t_data,
-        obs,
-        o_indptr,
-        o_indices,
-        o_data,
-        rew,
-        t_seg,
-        fib_t,
-        vt,
-        actions,
-        corner,
-        p_indptr,
-        p_indices,
-        p_data,
-        p_inv,
-        p_delta,
-        p_of_node,
-        b_ptr,
-        b_idx,
-        b_val,
-        b_key,
-        slots,
-        edge_key,
-        edge_child,
-        v_ptr,
-        v_idx,
-        v_val,
-        iw,
-        fw,
-        slot_of,
-        slot_meta,
-        slot_ints,
-        slot_floats,
-        log,
-        sizes,
-    )
+_new_search: Any = numba_only("twolayer.pomdp.solvers._search", "new_search")
+"""The constructor of the kernels' :class:`~._search.Search` (numba only)."""
 
 
 # ---- small helpers ------------------------------------------------------------------------
-@numba.njit(cache=True)
+@kernel
 def _block_sum(x: np.ndarray, lo: int, n: int) -> float:
     """NumPy's sum of at most 128 contiguous floats: in order below 8, else in 8 lanes."""
     if n < 8:
@@ -273,7 +116,7 @@ def _block_sum(x: np.ndarray, lo: int, n: int) -> float:
     return res
 
 
-@numba.njit(cache=True)
+@kernel
 def _pairwise_sum(x: np.ndarray, lo: int, n: int) -> float:
     """``x[lo : lo + n].sum()`` summed as NumPy sums a contiguous float array: halves (cut at
     a multiple of 8) summed apart down to blocks of at most 128 (:func:`_block_sum`), so
@@ -312,7 +155,7 @@ def _pairwise_sum(x: np.ndarray, lo: int, n: int) -> float:
             return ret
 
 
-@numba.njit(cache=True)
+@kernel
 def _belief_key(idx: np.ndarray, val: np.ndarray) -> int:
     """A non-negative hash of a sparse belief's states and rounded values (FNV-1a)."""
     h = np.uint64(14695981039346656037)
@@ -323,7 +166,7 @@ def _belief_key(idx: np.ndarray, val: np.ndarray) -> int:
     return int(np.int64(h >> np.uint64(1)))
 
 
-@numba.njit(cache=True)
+@kernel
 def _mix(x: int) -> int:
     """A non-negative hash of an edge number (splitmix64's finaliser)."""
     z = np.uint64(x)
@@ -333,7 +176,7 @@ def _mix(x: int) -> int:
     return int(np.int64(z >> np.uint64(1)))
 
 
-@numba.njit(cache=True)
+@kernel
 def _node_slot(
     slots: np.ndarray,
     keys: np.ndarray,
@@ -367,7 +210,7 @@ def _node_slot(
         i = (i + 1) & mask
 
 
-@numba.njit(cache=True)
+@kernel
 def _edge_slot(edge_key: np.ndarray, edge: int) -> int:
     """The slot of ``edge`` in the edge table, or the empty slot where it would go."""
     mask = edge_key.shape[0] - 1
@@ -377,7 +220,7 @@ def _edge_slot(edge_key: np.ndarray, edge: int) -> int:
     return i
 
 
-@numba.njit(cache=True)
+@kernel
 def _rehash_nodes(key: np.ndarray, n: int, slots: np.ndarray) -> None:
     """Fill the empty table ``slots`` with the nodes ``0..n-1`` (keys all distinct beliefs)."""
     mask = slots.shape[0] - 1
@@ -388,7 +231,7 @@ def _rehash_nodes(key: np.ndarray, n: int, slots: np.ndarray) -> None:
         slots[i] = node
 
 
-@numba.njit(cache=True)
+@kernel
 def _rehash_edges(
     old_key: np.ndarray, old_child: np.ndarray, new_key: np.ndarray, new_child: np.ndarray
 ) -> None:
@@ -404,7 +247,7 @@ def _rehash_edges(
             new_child[i] = old_child[j]
 
 
-@numba.njit(cache=True)
+@kernel
 def _action_segments(indptr: np.ndarray, indices: np.ndarray, n_s: int, n_a: int) -> np.ndarray:
     """(S, A+1): where each action's entries start in each row of the stacked transitions."""
     seg = np.empty((n_s, n_a + 1), dtype=np.int64)
@@ -419,7 +262,7 @@ def _action_segments(indptr: np.ndarray, indices: np.ndarray, n_s: int, n_a: int
 
 
 # ---- the search's operations --------------------------------------------------------------
-@numba.njit(cache=True)
+@kernel
 def _offsets(st: Search) -> tuple[int, int, int, int, int, int, int]:
     """``(m, lo, up, probs, rewards, q_lo, q_up)``: the number of columns A·Z+1 and where
     each of the look-ahead's results starts in ``st.fw`` (see
@@ -429,7 +272,7 @@ def _offsets(st: Search) -> tuple[int, int, int, int, int, int, int]:
     return m, 0, m, 2 * m, 3 * m, 3 * m + n_a, 3 * m + 2 * n_a
 
 
-@numba.njit(cache=True)
+@kernel
 def _look(
     st: Search, b_idx: np.ndarray, b_val: np.ndarray, lower_only: bool, discount: float
 ) -> None:
@@ -464,7 +307,7 @@ def _look(
     )
 
 
-@numba.njit(cache=True)
+@kernel
 def _set_point(st: Search, node: int, b_idx: np.ndarray, b_val: np.ndarray, value: float) -> None:
     """:meth:`PointSet.set`: record ``V̄(b) ≤ value`` for ``node`` (room reserved), and log
     the point as changed."""
@@ -495,7 +338,7 @@ def _set_point(st: Search, node: int, b_idx: np.ndarray, b_val: np.ndarray, valu
     sizes[_POINT_NNZ] = end
 
 
-@numba.njit(cache=True)
+@kernel
 def _add_vector(st: Search, a: int, discount: float) -> None:
     """Append ``R[a] + γ Σ_o T[a] (O[a][:, o] ∘ α_{best[a·Z + o]})`` (as
     :func:`~._pointbased.backed_vector`), ``best`` the last look-ahead's maximal vectors, to
@@ -524,7 +367,7 @@ def _add_vector(st: Search, a: int, discount: float) -> None:
     st.sizes[_VECTORS] = k + 1
 
 
-@numba.njit(cache=True)
+@kernel
 def _slot_offsets(
     st: Search, slot: int
 ) -> tuple[int, int, int, int, int, int, int, int, int, int, int]:
@@ -552,7 +395,7 @@ def _slot_offsets(
     )
 
 
-@numba.njit(cache=True)
+@kernel
 def _save_slot(st: Search, node: int) -> None:
     """Keep the last look-ahead (at ``node``) as the node's snapshot for this trial, when
     its tables are in the work space and the snapshot store has room."""
@@ -600,7 +443,7 @@ def _save_slot(st: Search, node: int) -> None:
     sizes[_SLOT_FLOATS] = f0 + need_f
 
 
-@numba.njit(cache=True)
+@kernel
 def _refresh(st: Search, slot: int, discount: float) -> None:
     """The look-ahead of a snapshot's node on the current bounds, into the work space's
     results, from the snapshot and what was added since: within a trial vectors are only
@@ -690,7 +533,7 @@ def _refresh(st: Search, slot: int, discount: float) -> None:
     sizes[_REFRESHES] += 1
 
 
-@numba.njit(cache=True)
+@kernel
 def _evaluate(st: Search, node: int, discount: float, use_slots: bool) -> tuple[float, float]:
     """One look-ahead at ``node``; lowers its upper point when the backup is tighter.
 
@@ -721,7 +564,7 @@ def _evaluate(st: Search, node: int, discount: float, use_slots: bool) -> tuple[
     return f[m - 1], v_up
 
 
-@numba.njit(cache=True)
+@kernel
 def _best_lower(st: Search) -> int:
     """The action of the largest lower ``Q`` of the last look-ahead (the first among ties)."""
     f = st.fw
@@ -733,7 +576,7 @@ def _best_lower(st: Search) -> int:
     return best
 
 
-@numba.njit(cache=True)
+@kernel
 def _backup(st: Search, node: int, discount: float, use_slots: bool) -> tuple[float, float]:
     """Back up both bounds at ``node`` (:func:`_evaluate`); returns its (lower, upper) bounds
     afterwards."""
@@ -747,7 +590,7 @@ def _backup(st: Search, node: int, discount: float, use_slots: bool) -> tuple[fl
     return v_lo, v_up
 
 
-@numba.njit(cache=True)
+@kernel
 def _backup_lower(st: Search, b_idx: np.ndarray, b_val: np.ndarray, discount: float) -> None:
     """A lower-bound backup at a belief (no sawtooth: about a third of the cost)."""
     _look(st, b_idx, b_val, True, discount)
@@ -760,7 +603,7 @@ def _backup_lower(st: Search, b_idx: np.ndarray, b_val: np.ndarray, discount: fl
         _add_vector(st, a, discount)
 
 
-@numba.njit(cache=True)
+@kernel
 def _successor_into(
     st: Search,
     b_idx: np.ndarray,
@@ -823,7 +666,7 @@ def _successor_into(
     return o, n
 
 
-@numba.njit(cache=True)
+@kernel
 def _child(st: Search, node: int, a: int, o: int) -> int:
     """The node of ``τ(b_node, a, o)``, made (or found among the equal beliefs) on first use."""
     sizes, edge_key, b_idx, b_val, b_ptr = st.sizes, st.edge_key, st.b_idx, st.b_val, st.b_ptr
@@ -855,7 +698,7 @@ def _child(st: Search, node: int, a: int, o: int) -> int:
     return found
 
 
-@numba.njit(cache=True)
+@kernel
 def _choose(st: Search, level: float, goal: float, discount: float) -> tuple[int, int, float]:
     """The trial's next step from the last look-ahead: action, observation and the child's
     upper target.
@@ -890,7 +733,7 @@ def _choose(st: Search, level: float, goal: float, discount: float) -> tuple[int
 
 
 # ---- the kernels ----------------------------------------------------------------------------
-@numba.njit(cache=True)
+@kernel
 def _trial_kernel(
     st: Search,
     path: np.ndarray,
@@ -936,7 +779,7 @@ def _trial_kernel(
     return n_path, v_lo, v_up
 
 
-@numba.njit(cache=True)
+@kernel
 def _rollout(
     st: Search,
     depth: int,
@@ -1002,7 +845,7 @@ def _rollout(
     return count
 
 
-@numba.njit(cache=True)
+@kernel
 def _sweep_kernel(
     st: Search,
     budget: float,
@@ -1036,7 +879,189 @@ def _sweep_kernel(
     return done
 
 
-@numba.njit(cache=True)
+# ---- the entries called from Python ----------------------------------------------------------
+@kernel
+def _trial_entry(
+    t_indptr: np.ndarray,
+    t_indices: np.ndarray,
+    t_data: np.ndarray,
+    obs: np.ndarray,
+    o_indptr: np.ndarray,
+    o_indices: np.ndarray,
+    o_data: np.ndarray,
+    rew: np.ndarray,
+    t_seg: np.ndarray,
+    fib_t: np.ndarray,
+    vt: np.ndarray,
+    actions: np.ndarray,
+    corner: np.ndarray,
+    p_indptr: np.ndarray,
+    p_indices: np.ndarray,
+    p_data: np.ndarray,
+    p_inv: np.ndarray,
+    p_delta: np.ndarray,
+    p_of_node: np.ndarray,
+    b_ptr: np.ndarray,
+    b_idx: np.ndarray,
+    b_val: np.ndarray,
+    b_key: np.ndarray,
+    slots: np.ndarray,
+    edge_key: np.ndarray,
+    edge_child: np.ndarray,
+    v_ptr: np.ndarray,
+    v_idx: np.ndarray,
+    v_val: np.ndarray,
+    iw: np.ndarray,
+    fw: np.ndarray,
+    slot_of: np.ndarray,
+    slot_meta: np.ndarray,
+    slot_ints: np.ndarray,
+    slot_floats: np.ndarray,
+    log: np.ndarray,
+    sizes: np.ndarray,
+    path: np.ndarray,
+    target: float,
+    depth_cap: int,
+    epsilon: float,
+    discount: float,
+    limit: int,
+) -> tuple[int, float, float]:
+    """:func:`_trial_kernel` on the :class:`~._search.Search` of the arrays given (in its
+    fields' order): the search's arrays reach the kernels one by one, as the module compiled
+    ahead of time takes them (it cannot take or make numba's structure)."""
+    st = _new_search(
+        t_indptr,
+        t_indices,
+        t_data,
+        obs,
+        o_indptr,
+        o_indices,
+        o_data,
+        rew,
+        t_seg,
+        fib_t,
+        vt,
+        actions,
+        corner,
+        p_indptr,
+        p_indices,
+        p_data,
+        p_inv,
+        p_delta,
+        p_of_node,
+        b_ptr,
+        b_idx,
+        b_val,
+        b_key,
+        slots,
+        edge_key,
+        edge_child,
+        v_ptr,
+        v_idx,
+        v_val,
+        iw,
+        fw,
+        slot_of,
+        slot_meta,
+        slot_ints,
+        slot_floats,
+        log,
+        sizes,
+    )
+    return _trial_kernel(st, path, target, depth_cap, epsilon, discount, limit)
+
+
+@kernel
+def _sweep_entry(
+    t_indptr: np.ndarray,
+    t_indices: np.ndarray,
+    t_data: np.ndarray,
+    obs: np.ndarray,
+    o_indptr: np.ndarray,
+    o_indices: np.ndarray,
+    o_data: np.ndarray,
+    rew: np.ndarray,
+    t_seg: np.ndarray,
+    fib_t: np.ndarray,
+    vt: np.ndarray,
+    actions: np.ndarray,
+    corner: np.ndarray,
+    p_indptr: np.ndarray,
+    p_indices: np.ndarray,
+    p_data: np.ndarray,
+    p_inv: np.ndarray,
+    p_delta: np.ndarray,
+    p_of_node: np.ndarray,
+    b_ptr: np.ndarray,
+    b_idx: np.ndarray,
+    b_val: np.ndarray,
+    b_key: np.ndarray,
+    slots: np.ndarray,
+    edge_key: np.ndarray,
+    edge_child: np.ndarray,
+    v_ptr: np.ndarray,
+    v_idx: np.ndarray,
+    v_val: np.ndarray,
+    iw: np.ndarray,
+    fw: np.ndarray,
+    slot_of: np.ndarray,
+    slot_meta: np.ndarray,
+    slot_ints: np.ndarray,
+    slot_floats: np.ndarray,
+    log: np.ndarray,
+    sizes: np.ndarray,
+    budget: float,
+    share: float,
+    depth_cap: int,
+    rng: np.random.Generator,
+    discount: float,
+    limit: int,
+) -> int:
+    """:func:`_sweep_kernel` on the :class:`~._search.Search` of the arrays given (as
+    :func:`_trial_entry`)."""
+    st = _new_search(
+        t_indptr,
+        t_indices,
+        t_data,
+        obs,
+        o_indptr,
+        o_indices,
+        o_data,
+        rew,
+        t_seg,
+        fib_t,
+        vt,
+        actions,
+        corner,
+        p_indptr,
+        p_indices,
+        p_data,
+        p_inv,
+        p_delta,
+        p_of_node,
+        b_ptr,
+        b_idx,
+        b_val,
+        b_key,
+        slots,
+        edge_key,
+        edge_child,
+        v_ptr,
+        v_idx,
+        v_val,
+        iw,
+        fw,
+        slot_of,
+        slot_meta,
+        slot_ints,
+        slot_floats,
+        log,
+        sizes,
+    )
+    return _sweep_kernel(st, budget, share, depth_cap, rng, discount, limit)
+
+
+@kernel
 def _maximal_vectors(
     ptr: np.ndarray,
     idx: np.ndarray,
@@ -1286,8 +1311,9 @@ class SearchState:
             self.slot_ints = np.empty(min((depth_cap + 1) * per_i, _SLOT_INTS_CAP), np.int64)
             self.slot_floats = np.empty(min((depth_cap + 1) * per_f, _SLOT_FLOATS_CAP))
 
-    def _arrays(self) -> tuple[Search, np.ndarray]:
-        """The record of the current arrays, and its ``sizes`` array."""
+    def _arrays(self) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
+        """The search's arrays in the order of :class:`~._search.Search`'s fields, and its
+        ``sizes`` array (the last of them)."""
         tree, ps, al, vis, pm = self.tree, self.points, self.alphas, self.visited, self.pm
         sizes = np.array(
             [
@@ -1309,7 +1335,7 @@ class SearchState:
             ],
             dtype=np.int64,
         )
-        return _new_search(
+        return (
             pm.t_indptr,
             pm.t_indices,
             pm.t_data,
@@ -1374,10 +1400,9 @@ class SearchState:
         self._reserve_slots(depth_cap)
         if self.path.shape[0] < depth_cap + 1:
             self.path = np.zeros(depth_cap + 1, dtype=np.int64)
-        st, sizes = self._arrays()
-        n, lo, up = _trial_kernel(
-            st, self.path, target, depth_cap, epsilon, self.pm.discount, limit
-        )
+        arrays, sizes = self._arrays()
+        entry: Any = _trial_entry  # the 37 arrays, then the trial's own arguments
+        n, lo, up = entry(*arrays, self.path, target, depth_cap, epsilon, self.pm.discount, limit)
         self._pull(sizes)
         return int(n), float(lo), float(up)
 
@@ -1393,8 +1418,9 @@ class SearchState:
         many were made."""
         most = int(budget) + depth_cap + 2
         self._reserve(0, 0, 2 * most, most)
-        st, sizes = self._arrays()
-        done = _sweep_kernel(st, budget, share, depth_cap, rng, self.pm.discount, limit)
+        arrays, sizes = self._arrays()
+        entry: Any = _sweep_entry  # the 37 arrays, then the sweep's own arguments
+        done = entry(*arrays, budget, share, depth_cap, rng, self.pm.discount, limit)
         self._pull(sizes)
         return int(done)
 

@@ -1,0 +1,14 @@
+"""Suite-wide set-up: the kernels the suite tests are numba's JIT ones.
+
+A module of SARSOP's kernels compiled ahead of time (``twolayer pomdp compile``) in the
+user's cache would otherwise be loaded by every solve of the suite; the tests of that module
+build their own, in folders of their own (``tests/pomdp/test_compiled.py``).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+
+_EMPTY = tempfile.mkdtemp(prefix="twolayer-no-aot-")
+os.environ["TWOLAYER_CACHE_DIR"] = _EMPTY
