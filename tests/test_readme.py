@@ -76,6 +76,8 @@ def test_the_readme_has_the_commands_this_test_runs() -> None:
 def scratch(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     (tmp_path / "data").symlink_to(ROOT / "data", target_is_directory=True)
     monkeypatch.chdir(tmp_path)
+    # `twolayer pomdp compile` builds into the scratch folder, not the user's cache.
+    monkeypatch.setenv("TWOLAYER_CACHE_DIR", str(tmp_path / "cache"))
     return tmp_path
 
 
@@ -95,6 +97,7 @@ def test_every_twolayer_command_of_the_readme_runs(scratch: Path) -> None:
     assert (scratch / "demo" / "episode.gif").is_file()
     assert (scratch / "rs78.npz").is_file()
     assert (scratch / "repro" / "report.md").is_file()
+    assert list((scratch / "cache").glob("sarsop_*"))
     assert ran >= 15
 
 

@@ -238,6 +238,22 @@ def test_a_failed_build_is_one_line_and_exit_code_2(
     assert not list(tmp_path.iterdir())
 
 
+def test_the_blas_module_loaded_alone_is_the_one_scipy_linalg_then_uses() -> None:
+    code = (
+        "import sys\n"
+        "from twolayer.pomdp.solvers import _compiled\n"
+        "_compiled._preload_blas()\n"
+        "alone = sys.modules['scipy.linalg.cython_blas']\n"
+        "assert 'scipy.linalg' not in sys.modules and alone.__pyx_capi__['dgemm']\n"
+        "import scipy.linalg\n"
+        "from scipy.linalg import cython_blas\n"
+        "assert cython_blas is alone\n"
+        "assert scipy.linalg.inv([[2.0]])[0, 0] == 0.5\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(SRC)}
+    subprocess.run([sys.executable, "-c", code], env=env, check=True)
+
+
 def _sparse_copy(model: POMDP) -> POMDP:
     return POMDP.from_arrays(
         np.asarray(model.T), np.asarray(model.O), model.R, model.discount, model.start, sparse=True
