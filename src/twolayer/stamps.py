@@ -2,17 +2,19 @@
 
 A leaf module (it imports nothing of the package), so that every layer keys its compiled code
 the same way: :mod:`twolayer.sim._kernel_cache` keys numba's cache of the simulator's,
-controller's and learner's kernels on it, and :mod:`twolayer.pomdp.solvers._compiled` names
-the point-based solvers' module compiled ahead of time by it.
+controller's and learner's kernels on it, and :mod:`twolayer.pomdp.solvers._compiled` and
+:mod:`twolayer.sim._compiled` name the modules compiled ahead of time (the point-based
+solvers', the pipeline's) by it, in one folder (:func:`cache_dir`).
 """
 
 from __future__ import annotations
 
 import functools
 import hashlib
+import os
 from pathlib import Path
 
-__all__ = ["file_stamp"]
+__all__ = ["cache_dir", "file_stamp"]
 
 
 def file_stamp(path: Path) -> str:
@@ -26,3 +28,13 @@ def file_stamp(path: Path) -> str:
 def _file_hash(path: Path, mtime: float, size: int) -> str:
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
     return f"{path.parent.name}/{path.name}:{digest}"
+
+
+def cache_dir() -> Path:
+    """Where the modules compiled ahead of time are looked for and built:
+    ``$TWOLAYER_CACHE_DIR``, else ``$XDG_CACHE_HOME/twolayer``, else ``~/.cache/twolayer``."""
+    given = os.environ.get("TWOLAYER_CACHE_DIR")
+    if given:
+        return Path(given)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "twolayer"

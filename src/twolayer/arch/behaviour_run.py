@@ -19,6 +19,7 @@ from twolayer.arch.config import CoderConfig, HandCodedConfig
 from twolayer.arch.streams import BLOCK, Streams, start_sim
 from twolayer.errors import InputError
 from twolayer.sim import World, kernels
+from twolayer.sim._compiled import entry
 from twolayer.sim.faults import Faults
 from twolayer.sim.kernels import S_READ, S_STATE
 
@@ -145,7 +146,7 @@ def run_behaviour(
     over = 0 if macro else over
     while not changed and (done < limit or turned[1] == 1):
         streams.ensure()
-        streams.t, done, changed = _behaviour_loop(
+        streams.t, done, changed = _behaviour_loop_entry(
             field,
             model,
             sim,
@@ -193,3 +194,8 @@ def run_behaviour(
         bits=bits_out[:done].copy(),
         states=states_out[:done].copy(),
     )
+
+
+# The Python callers of these kernels call them through their entries (numba's dispatcher, or
+# the module compiled ahead of time by `twolayer compile`: twolayer/sim/_compiled.py).
+_behaviour_loop_entry = entry(_behaviour_loop)

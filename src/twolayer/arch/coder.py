@@ -13,6 +13,7 @@ from numba import njit
 
 from twolayer.arch.config import CoderConfig
 from twolayer.errors import InputError
+from twolayer.sim._compiled import entry
 
 __all__ = ["N_OBSERVATIONS", "N_PSEUDO", "CoderConfig", "bits", "bits_nb", "encode", "encode_nb"]
 
@@ -69,3 +70,8 @@ def encode_nb(readings: np.ndarray, pairs: np.ndarray, combine: int, threshold: 
         if value >= threshold:
             o += 1 << i
     return o
+
+
+# The Python callers of these kernels call them through their entries (numba's dispatcher, or
+# the module compiled ahead of time by `twolayer compile`: twolayer/sim/_compiled.py).
+encode_nb_entry = entry(encode_nb)

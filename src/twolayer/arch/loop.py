@@ -50,7 +50,7 @@ from numba import njit
 
 from twolayer.arch.adapt import EventCounts
 from twolayer.arch.behaviours import Behaviour, hand_command_nb, next_turned_nb
-from twolayer.arch.coder import encode_nb
+from twolayer.arch.coder import encode_nb, encode_nb_entry
 from twolayer.arch.config import (
     CoderConfig,
     ControllerConfig,
@@ -60,7 +60,14 @@ from twolayer.arch.config import (
     TrackerKind,
 )
 from twolayer.arch.observation_table import particle_map
-from twolayer.arch.particles import PARAM_SIZE, init_particles, n_bins, pack_params, pf_step_nb
+from twolayer.arch.particles import (
+    PARAM_SIZE,
+    init_particles,
+    n_bins,
+    pack_params,
+    pf_step_nb,
+    pf_step_nb_entry,
+)
 from twolayer.arch.streams import BLOCK, Streams, start_sim
 from twolayer.arch.tracker import (
     TS_MOST_LIKELY,
@@ -74,15 +81,17 @@ from twolayer.arch.tracker import (
     tracker_step_nb,
 )
 from twolayer.errors import InputError
-from twolayer.rl.discretise import discretise_nb
+from twolayer.rl.discretise import discretise_nb, discretise_nb_entry
 from twolayer.rl.qlearning import (
     TRACE_SIZE,
     QTables,
     choose_nb,
+    choose_nb_entry,
     is_greedy_nb,
     q_trace_update_nb,
 )
 from twolayer.sim import World, kernels
+from twolayer.sim._compiled import entry
 from twolayer.sim.faults import Faults
 from twolayer.sim.kernels import S_READ, S_STATE, S_WHEEL, S_X
 
@@ -745,7 +754,7 @@ class _Episode:
         while True:
             self.streams.ensure()
             s = self.streams
-            t, status = _tick_loop(
+            t, status = _tick_loop_entry(
                 self.sim,
                 self.coder,
                 self.hand,
@@ -894,7 +903,7 @@ def _observe_start(
         tracker.belief[start_state] = 1.0
     elif particles.on:
         p = particles
-        pf_step_nb(
+        pf_step_nb_entry(
             p.pf, p.meta, seed, 1, 0, 0, 1, o0, p.table, p.params, p.field, p.model, p.cells,
             p.free, p.scratch, p.stamps, tracker.belief,
         )  # fmt: skip
@@ -1014,14 +1023,14 @@ def _make_episode(
     coder = _coder_args(config.coder)
     readings = sim.state[S_READ : S_READ + 8]
     belief = _start_belief(config, n_s, start_state, initial_belief)
-    o0 = encode_nb(readings, coder.pairs, coder.combine, coder.threshold)
+    o0 = encode_nb_entry(readings, coder.pairs, coder.combine, coder.threshold)
     tracker = _tracker_arrays(event_model, config.tracker, belief)
     particles = _particle_arrays(world, config, sim, belief, streams.pf_seed, int(event_model.goal))
     _observe_start(tracker, particles, o0, streams.pf_seed, start_state)
     policy = PolicyArrays(
         alpha_t, p_actions, np.empty(alpha_t.shape[1]), config.replan == Replan.TICK
     )
-    beh0 = _choose_nb(belief, policy)
+    beh0 = _choose_nb_entry(belief, policy)
     rl = _rl_arrays(q_tables if use_rl else None, learn)
     cs = np.zeros(_C_SIZE, dtype=np.int64)
     cs[_C_BEH] = beh0
@@ -1030,8 +1039,8 @@ def _make_episode(
     cs[_C_CAND] = -1
     cs[_C_PBEH] = -1
     if rl.on:
-        cs[_C_QS] = discretise_nb(readings, rl.edges)
-        cs[_C_QA] = choose_nb(rl.q[beh0, cs[_C_QS]], streams.first, rl.epsilon)
+        cs[_C_QS] = discretise_nb_entry(readings, rl.edges)
+        cs[_C_QA] = choose_nb_entry(rl.q[beh0, cs[_C_QS]], streams.first, rl.epsilon)
     n_rec = max_ticks if record else 1
     return _Episode(
         sim=sim,
@@ -1202,3 +1211,9 @@ def controller_records(
             reached_goal=ep.reached,
         )
         last_ml, last_beh = ml, beh
+
+
+# The Python callers of these kernels call them through their entries (numba's dispatcher, or
+# the module compiled ahead of time by `twolayer compile`: twolayer/sim/_compiled.py).
+_choose_nb_entry = entry(_choose_nb)
+_tick_loop_entry = entry(_tick_loop)

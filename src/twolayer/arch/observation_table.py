@@ -28,6 +28,7 @@ from numba import njit
 from twolayer.arch.coder import N_PSEUDO
 from twolayer.arch.config import CoderConfig
 from twolayer.sim import World, kernels
+from twolayer.sim._compiled import entry
 from twolayer.sim.faults import Faults
 from twolayer.sim.kernels import S_RAW, STATE_SIZE
 from twolayer.sim.robot import IR_MAX, IR_NOISE_FLOOR, IR_NOISE_RANGE, RING_RADIUS_MM
@@ -198,7 +199,7 @@ def particle_map(
     n_y = math.ceil(ny_grid * res_grid / resolution_mm)
     probs = np.zeros((int(n_headings), n_y, n_x, N_PSEUDO))
     lo, hi = IR_NOISE_RANGE
-    _fill_table(
+    _fill_table_entry(
         field,
         model,
         probs,
@@ -301,4 +302,9 @@ def ring_cells(field: np.ndarray, model: np.ndarray) -> np.ndarray:
 
 
 def _clearance(field: np.ndarray, inv_res: float, x: float, y: float) -> bool:
-    return bool(kernels.field_at(field, inv_res, x, y) >= RING_RADIUS_MM)
+    return bool(kernels.field_at_entry(field, inv_res, x, y) >= RING_RADIUS_MM)
+
+
+# The Python callers of these kernels call them through their entries (numba's dispatcher, or
+# the module compiled ahead of time by `twolayer compile`: twolayer/sim/_compiled.py).
+_fill_table_entry = entry(_fill_table)

@@ -69,6 +69,7 @@ from twolayer.arch.config import TrackerConfig
 from twolayer.arch.counter_rng import uniform, uniform3
 from twolayer.arch.observation_table import Q_LEVELS, RING_SURE, ParticleMap
 from twolayer.sim import kernels
+from twolayer.sim._compiled import entry
 from twolayer.sim.robot import RING_RADIUS_MM
 
 __all__ = [
@@ -341,7 +342,7 @@ def init_particles(
     b = np.asarray(belief, dtype=np.float64)
     pf = np.zeros((max(int(n), 1), P_SIZE))
     meta = np.zeros(META_SIZE)
-    _init_nb(pf, meta, b, int(n), np.uint64(seed), pm.free_xy, pm.position_start)
+    _init_nb_entry(pf, meta, b, int(n), np.uint64(seed), pm.free_xy, pm.position_start)
     return pf, meta
 
 
@@ -437,7 +438,7 @@ def _bin_grid(field: np.ndarray, finv: float) -> tuple[int, int]:
 
 def n_bins(pm: ParticleMap) -> int:
     """The length of the kernel's ``stamps`` work space for a map."""
-    nbx, nby = _bin_grid(pm.field, float(pm.model[kernels.M_INV_RES]))
+    nbx, nby = _bin_grid_entry(pm.field, float(pm.model[kernels.M_INV_RES]))
     return nbx * nby * BIN_HEADINGS
 
 
@@ -611,3 +612,10 @@ def pf_step_nb(
         meta[_M_N] = m
         if fresh > 0 and fresh_frac > 0.0:
             meta[_M_FAST] = slow  # the fresh particles answer this drop once
+
+
+# The Python callers of these kernels call them through their entries (numba's dispatcher, or
+# the module compiled ahead of time by `twolayer compile`: twolayer/sim/_compiled.py).
+_init_nb_entry = entry(_init_nb)
+pf_step_nb_entry = entry(pf_step_nb)
+_bin_grid_entry = entry(_bin_grid)

@@ -94,11 +94,11 @@ def start_sim(
         x, y, theta = (float(v) for v in start_pose)
     except (TypeError, ValueError):
         raise InputError(f"start pose must be (x, y, theta), got {start_pose!r}") from None
-    if not np.all(np.isfinite([x, y, theta])) or not kernels.ring_clear(field, model, x, y):
+    if not np.all(np.isfinite([x, y, theta])) or not kernels.ring_clear_entry(field, model, x, y):
         raise InputError(f"start pose ({x:g}, {y:g}) mm is not a free pose of the map")
     sim = np.zeros(STATE_SIZE)
-    sim[:3] = x, y, float(kernels.wrap_angle(theta))
+    sim[:3] = x, y, float(kernels.wrap_angle_entry(theta))
     streams.ensure()
-    kernels.sense(field, model, sim, streams.rand, streams.t)
+    kernels.sense_entry(field, model, sim, streams.rand, streams.t)
     streams.t += 1
     return field, model, sim

@@ -9,15 +9,25 @@ that it can say so in one line; :func:`compile_kernels` makes those first calls 
 one-state, one-tick problem, with the argument types of the real ones, so that every
 progress bar afterwards measures only the work. docs/pipeline.md gives the measured first and
 later run times and the options tried.
+
+:func:`build` (``twolayer compile``) compiles the kernels that the pipeline calls from Python
+ahead of time instead, into one module that later processes load in place of numba's JIT
+(:mod:`twolayer.sim._compiled`).
 """
 
 from __future__ import annotations
 
+import os
+import tempfile
+import warnings
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["compile_kernels", "kernels_cached"]
+from twolayer.sim import _compiled
+
+__all__ = ["build", "compile_kernels", "kernels_cached"]
 
 
 def _dispatchers(collect_only: bool) -> list[Any]:
@@ -30,7 +40,10 @@ def _dispatchers(collect_only: bool) -> list[Any]:
 def kernels_cached(*, collect_only: bool = False) -> bool | None:
     """Whether numba's cache holds the loop kernels of the current source (only the
     collection's with ``collect_only``; None: unknown, e.g. a numba version whose cache is
-    laid out differently)."""
+    laid out differently). True as well when the module compiled ahead of time for the
+    current sources is there (then they are not compiled)."""
+    if _compiled.ready():
+        return True
     try:
         # numba's cache index of a dispatcher: empty when missing or stale for this source.
         return all(bool(d._cache._cache_file._load_index()) for d in _dispatchers(collect_only))
@@ -71,3 +84,48 @@ def compile_kernels(*, collect_only: bool = False) -> None:
         controller = Controller(model.event_model(), policy, low, q, ctl)
         for record in (False, True):
             controller.episode(world, Faults(), pose, rng, max_ticks=1, learn=True, record=record)
+
+
+def build(directory: Path | None = None) -> Path:
+    """Compile the kernels that the pipeline calls from Python (:data:`~twolayer.sim.
+    _compiled.EXPORTS`) ahead of time, with ``numba.pycc`` (which needs a C compiler), into
+    :func:`~twolayer.sim._compiled.module_path` of ``directory`` (default: the cache folder,
+    :func:`twolayer.stamps.cache_dir`); returns the path.
+
+    The argument types are those of :func:`compile_kernels`'s calls (the JIT's, so the types
+    of a ``twolayer run``), taken with numba's JIT in this process; the module and the JSON
+    file of the arguments' fingerprints are built in a temporary folder and moved into
+    place, the fingerprints first, so a process that finds the module finds them too.
+    """
+    _compiled.use_jit()
+    _compiled._state.capture = {}
+    try:
+        compile_kernels()
+        captured = _compiled._state.capture
+    finally:
+        _compiled._state.capture = None
+    missing = [n for n in _compiled.EXPORTS if n not in captured]
+    if missing:
+        raise RuntimeError(f"the warm-up did not call {', '.join(missing)}")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        from numba.pycc import CC
+    target = _compiled.module_path(directory)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=target.parent, prefix=".build-") as tmp:
+        cc = CC(_compiled.module_name())
+        cc.output_dir = tmp
+        for name in _compiled.EXPORTS:
+            types, _ = captured[name]
+            dispatcher = _compiled.dispatcher(name)
+            cc.export(name, dispatcher.overloads[types].signature)(dispatcher.py_func)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            cc.compile()
+        prints = Path(tmp) / "fingerprints.json"
+        prints.write_text(
+            _compiled.fingerprints({n: f for n, (_, f) in captured.items()}), encoding="utf-8"
+        )
+        os.replace(prints, _compiled.fingerprints_path(target))
+        os.replace(Path(tmp) / Path(cc.output_file).name, target)
+    return target

@@ -37,6 +37,7 @@ _MODULES = {
     "plan": "run",
     "train": "run",
     "evaluate": "run",
+    "compile": "run",
     "sim": "sim",
     "pomdp": "pomdp",
     "reproduce": "reproduce",

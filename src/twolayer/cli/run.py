@@ -97,8 +97,35 @@ def _evaluate_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--no-figures", action="store_true", help="skip the PNG and the GIF")
 
 
+def _compile_ahead(args: argparse.Namespace) -> int:
+    import time
+
+    from twolayer.arch import warmup
+    from twolayer.sim import _compiled
+
+    path = _compiled.module_path()
+    if path.is_file() and _compiled.fingerprints_path(path).is_file() and not args.force:
+        print(f"up to date: {path}")
+        return 0
+    print(
+        "compiling the pipeline's kernels ahead of time (about 40 s of CPU, less when "
+        f"numba's cache holds them) into {path.parent}",
+        flush=True,
+    )
+    start = time.process_time()
+    try:
+        built = warmup.build()
+    except Exception as exc:  # numba.pycc's and the C compiler's errors have no common base
+        raise InputError(
+            f"compiling ahead of time failed ({type(exc).__name__}: {exc}); runs keep "
+            "using numba's JIT kernels"
+        ) from exc
+    print(f"wrote         {built} ({time.process_time() - start:.1f} s of CPU)")
+    return 0
+
+
 def register(groups: argparse._SubParsersAction) -> None:
-    """Add ``run``, ``collect``, ``plan``, ``train`` and ``evaluate``."""
+    """Add ``run``, ``collect``, ``plan``, ``train``, ``evaluate`` and ``compile``."""
     specs = (
         ("run", "the whole pipeline, then the RL vs hand-coded table", _run, "cpte"),
         ("collect", "collect data and estimate the model (model.POMDP, dwell.npz)", _collect, "c"),
@@ -118,6 +145,18 @@ def register(groups: argparse._SubParsersAction) -> None:
         for key in which:
             options[key](p)
         p.set_defaults(func=func)
+    p = groups.add_parser(
+        "compile",
+        help="compile the pipeline's kernels ahead of time (runs then skip numba's JIT)",
+        description="Build the extension module of the simulator, collection, particle "
+        "filter and controller kernels that a run calls (numba.pycc; needs a C compiler, "
+        "about 40 s of CPU) into $TWOLAYER_CACHE_DIR (default ~/.cache/twolayer), named "
+        "by the hash of the kernels' sources. Later runs call it instead of compiling "
+        "those kernels or loading them from numba's cache; after a change to those sources "
+        "it is not used until it is built again. SARSOP's kernels: twolayer pomdp compile.",
+    )
+    p.add_argument("--force", action="store_true", help="build even if it is up to date")
+    p.set_defaults(func=_compile_ahead)
 
 
 def _given(args: argparse.Namespace, name: str) -> Any:

@@ -12,6 +12,7 @@ import numpy as np
 from numba import njit
 
 from twolayer.errors import InputError
+from twolayer.sim._compiled import entry
 
 __all__ = ["N_READINGS", "check_edges", "discretise_nb", "n_rows"]
 
@@ -54,3 +55,8 @@ def discretise_nb(readings: np.ndarray, edges: np.ndarray) -> int:
         row += level * scale
         scale *= base
     return row
+
+
+# The Python callers of these kernels call them through their entries (numba's dispatcher, or
+# the module compiled ahead of time by `twolayer compile`: twolayer/sim/_compiled.py).
+discretise_nb_entry = entry(discretise_nb)

@@ -26,6 +26,7 @@ from numba import njit
 
 from twolayer.errors import InputError, read_npz
 from twolayer.rl.discretise import check_edges, n_rows
+from twolayer.sim._compiled import entry
 
 __all__ = [
     "N_MODULES",
@@ -330,3 +331,8 @@ def q_trace_update_nb(
             kept += 1
     tr_n[0] = kept
     return delta
+
+
+# The Python callers of these kernels call them through their entries (numba's dispatcher, or
+# the module compiled ahead of time by `twolayer compile`: twolayer/sim/_compiled.py).
+choose_nb_entry = entry(choose_nb)

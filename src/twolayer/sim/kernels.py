@@ -80,6 +80,7 @@ import numpy as np
 from numba import njit
 from scipy import ndimage
 
+from twolayer.sim._compiled import entry
 from twolayer.sim.robot import (
     IR_MAX,
     IR_NOISE_FLOOR,
@@ -826,3 +827,11 @@ def run_batch(
     for t in range(lefts.shape[0]):
         n_bumps += step_batch(field, model, states, lefts[t], rights[t], rand, t)
     return n_bumps
+
+
+# The Python callers of these kernels call them through their entries (numba's dispatcher, or
+# the module compiled ahead of time by `twolayer compile`: twolayer/sim/_compiled.py).
+sense_entry = entry(sense)
+ring_clear_entry = entry(ring_clear)
+wrap_angle_entry = entry(wrap_angle)
+field_at_entry = entry(field_at)

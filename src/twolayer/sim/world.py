@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from twolayer.errors import InputError
+from twolayer.sim._compiled import entry
 from twolayer.sim.mapspec import MapSpec
 from twolayer.sim.states import COMPASS_ANGLES, N_HEADINGS, position_indices
 
@@ -201,7 +202,7 @@ class World:
             return False
         if self.clearance_mm[math.floor(y / r), math.floor(x / r)] > radius_mm + 1.5 * r:
             return True  # every occupied cell is well beyond the disc
-        return bool(_disc_is_free(self.grid, r, float(x), float(y), float(radius_mm)))
+        return bool(_disc_is_free_entry(self.grid, r, float(x), float(y), float(radius_mm)))
 
     def free_cell_centre(
         self, position: int, radius_mm: float = ROBOT_RADIUS_MM
@@ -385,3 +386,8 @@ def _clearance(grid: NDArray[np.uint8], resolution_mm: float) -> NDArray[np.floa
     out = np.ascontiguousarray(np.asarray(dist, dtype=np.float64)[1:-1, 1:-1])
     out.setflags(write=False)
     return out
+
+
+# The Python callers of these kernels call them through their entries (numba's dispatcher, or
+# the module compiled ahead of time by `twolayer compile`: twolayer/sim/_compiled.py).
+_disc_is_free_entry = entry(_disc_is_free)

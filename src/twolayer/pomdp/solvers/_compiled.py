@@ -37,6 +37,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any, TypeVar
 
+from twolayer.stamps import cache_dir as _cache_dir
 from twolayer.stamps import file_stamp
 
 __all__ = [
@@ -219,12 +220,9 @@ def mode() -> str | None:
 
 
 def cache_dir() -> Path:
-    """Where the module compiled ahead of time is looked for and built."""
-    given = os.environ.get("TWOLAYER_CACHE_DIR")
-    if given:
-        return Path(given)
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg) if xdg else Path.home() / ".cache") / "twolayer"
+    """Where the module compiled ahead of time is looked for and built
+    (:func:`twolayer.stamps.cache_dir`)."""
+    return _cache_dir()
 
 
 def stamp(root: Path = _HERE) -> str:
