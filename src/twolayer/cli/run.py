@@ -108,7 +108,7 @@ def _compile_ahead(args: argparse.Namespace) -> int:
         print(f"up to date: {path}")
         return 0
     print(
-        "compiling the pipeline's kernels ahead of time (about 40 s of CPU, less when "
+        "compiling the pipeline's kernels ahead of time (about 55 s of CPU, 20 s when "
         f"numba's cache holds them) into {path.parent}",
         flush=True,
     )
@@ -150,7 +150,7 @@ def register(groups: argparse._SubParsersAction) -> None:
         help="compile the pipeline's kernels ahead of time (runs then skip numba's JIT)",
         description="Build the extension module of the simulator, collection, particle "
         "filter and controller kernels that a run calls (numba.pycc; needs a C compiler, "
-        "about 40 s of CPU) into $TWOLAYER_CACHE_DIR (default ~/.cache/twolayer), named "
+        "about 55 s of CPU) into $TWOLAYER_CACHE_DIR (default ~/.cache/twolayer), named "
         "by the hash of the kernels' sources. Later runs call it instead of compiling "
         "those kernels or loading them from numba's cache; after a change to those sources "
         "it is not used until it is built again. SARSOP's kernels: twolayer pomdp compile.",
