@@ -11,10 +11,12 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import importlib.util
 import os
 from pathlib import Path
+from types import ModuleType
 
-__all__ = ["cache_dir", "file_stamp"]
+__all__ = ["cache_dir", "file_stamp", "load_extension"]
 
 
 def file_stamp(path: Path) -> str:
@@ -38,3 +40,15 @@ def cache_dir() -> Path:
         return Path(given)
     xdg = os.environ.get("XDG_CACHE_HOME")
     return (Path(xdg) if xdg else Path.home() / ".cache") / "twolayer"
+
+
+def load_extension(path: Path) -> ModuleType:
+    """The extension module in the file ``path`` (a module compiled ahead of time), loaded
+    under its file name's first part. Raises ImportError (or the module's own error) when
+    the file is not a loadable module."""
+    spec = importlib.util.spec_from_file_location(path.name.split(".")[0], path)
+    if spec is None or spec.loader is None:
+        raise ImportError("not an extension module")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

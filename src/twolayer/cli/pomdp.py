@@ -282,26 +282,17 @@ _positive_float = positive_number
 
 
 def _compile(args: argparse.Namespace) -> int:
+    from twolayer.cli._compile import compile_ahead
     from twolayer.pomdp.solvers import _compiled
 
     path = _compiled.module_path()
-    if path.is_file() and not args.force:
-        print(f"up to date: {path}")
-        return 0
-    print(
-        f"compiling SARSOP's kernels ahead of time (about 40 s of CPU) into {path.parent}",
-        flush=True,
+    return compile_ahead(
+        path,
+        path.is_file() and not args.force,
+        "SARSOP's kernels ahead of time (about 40 s of CPU)",
+        _compiled.build,
+        "solves",
     )
-    start = time.process_time()
-    try:
-        built = _compiled.build()
-    except Exception as exc:  # numba.pycc's and the C compiler's errors have no common base
-        raise InputError(
-            f"compiling ahead of time failed ({type(exc).__name__}: {exc}); solves keep "
-            "using numba's JIT kernels"
-        ) from exc
-    print(f"wrote         {built} ({time.process_time() - start:.1f} s of CPU)")
-    return 0
 
 
 def register(groups: argparse._SubParsersAction) -> None:

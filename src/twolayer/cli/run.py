@@ -98,30 +98,19 @@ def _evaluate_options(p: argparse.ArgumentParser) -> None:
 
 
 def _compile_ahead(args: argparse.Namespace) -> int:
-    import time
-
     from twolayer.arch import warmup
+    from twolayer.cli._compile import compile_ahead
     from twolayer.sim import _compiled
 
     path = _compiled.module_path()
-    if path.is_file() and _compiled.fingerprints_path(path).is_file() and not args.force:
-        print(f"up to date: {path}")
-        return 0
-    print(
-        "compiling the pipeline's kernels ahead of time (about 55 s of CPU, 20 s when "
-        f"numba's cache holds them) into {path.parent}",
-        flush=True,
+    return compile_ahead(
+        path,
+        path.is_file() and _compiled.fingerprints_path(path).is_file() and not args.force,
+        "the pipeline's kernels ahead of time (about 55 s of CPU, 20 s when numba's cache "
+        "holds them)",
+        warmup.build,
+        "runs",
     )
-    start = time.process_time()
-    try:
-        built = warmup.build()
-    except Exception as exc:  # numba.pycc's and the C compiler's errors have no common base
-        raise InputError(
-            f"compiling ahead of time failed ({type(exc).__name__}: {exc}); runs keep "
-            "using numba's JIT kernels"
-        ) from exc
-    print(f"wrote         {built} ({time.process_time() - start:.1f} s of CPU)")
-    return 0
 
 
 def register(groups: argparse._SubParsersAction) -> None:

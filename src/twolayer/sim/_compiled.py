@@ -41,7 +41,7 @@ from typing import Any
 from numba._dispatcher import compute_fingerprint
 
 from twolayer.sim._kernel_cache import kernel_sources
-from twolayer.stamps import cache_dir, file_stamp
+from twolayer.stamps import cache_dir, file_stamp, load_extension
 
 __all__ = [
     "EXPORTS",
@@ -229,11 +229,7 @@ def _load(path: Path) -> tuple[ModuleType, dict[str, tuple[bytes, ...]]] | None:
     try:
         text = fingerprints_path(path).read_text(encoding="utf-8")
         expected = {k: tuple(bytes.fromhex(f) for f in v) for k, v in json.loads(text).items()}
-        spec = importlib.util.spec_from_file_location(path.name.split(".")[0], path)
-        if spec is None or spec.loader is None:
-            raise ImportError("not an extension module")
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
+        module = load_extension(path)
     except Exception as exc:
         _warn(
             f"{path}: cannot load the pipeline's kernels compiled ahead of time ({exc}; run "

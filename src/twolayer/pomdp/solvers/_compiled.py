@@ -38,7 +38,7 @@ from types import ModuleType
 from typing import Any, TypeVar
 
 from twolayer.stamps import cache_dir as _cache_dir
-from twolayer.stamps import file_stamp
+from twolayer.stamps import file_stamp, load_extension
 
 __all__ = [
     "EXPORTS",
@@ -249,11 +249,7 @@ def _load(path: Path) -> ModuleType | None:
     if not path.is_file():
         return None
     try:
-        spec = importlib.util.spec_from_file_location(path.name.split(".")[0], path)
-        if spec is None or spec.loader is None:
-            raise ImportError("not an extension module")
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
+        module = load_extension(path)
     except Exception as exc:
         warnings.warn(
             f"{path}: cannot load the kernels compiled ahead of time ({exc}); using numba's "
