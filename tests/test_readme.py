@@ -81,12 +81,14 @@ def scratch(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     return tmp_path
 
 
-def test_every_twolayer_command_of_the_readme_runs(scratch: Path) -> None:
+def test_every_twolayer_command_of_the_readme_runs(scratch: Path, has_c_compiler: bool) -> None:
     ran = 0
     for line in _lines("bash"):
         argv = _argv(line)
         if argv is None:
             continue
+        if argv[-1] == "compile" and not has_c_compiler:
+            continue  # building ahead of time needs a C compiler (the README says so)
         out = io.StringIO()
         with contextlib.redirect_stdout(out):
             code = main([*argv, "--no-progress"] if argv[0] in ("run", *STAGES) else argv)
@@ -97,8 +99,8 @@ def test_every_twolayer_command_of_the_readme_runs(scratch: Path) -> None:
     assert (scratch / "demo" / "episode.gif").is_file()
     assert (scratch / "rs78.npz").is_file()
     assert (scratch / "repro" / "report.md").is_file()
-    assert list((scratch / "cache").glob("sarsop_*"))
-    assert ran >= 15
+    assert list((scratch / "cache").glob("sarsop_*")) or not has_c_compiler
+    assert ran >= (15 if has_c_compiler else 14)
 
 
 def test_every_benchmark_of_the_readme_exists_and_answers_help(scratch: Path) -> None:

@@ -86,7 +86,7 @@ def _run(cache: Path, *files: str) -> dict:
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def built(tmp_path_factory: pytest.TempPathFactory, c_compiler: str) -> Path:
     """A folder holding the module compiled ahead of time, built by the command line."""
     folder = tmp_path_factory.mktemp("aot")
     old = os.environ.get("TWOLAYER_CACHE_DIR")
@@ -232,9 +232,27 @@ def test_a_failed_build_is_one_line_and_exit_code_2(
         raise OSError("gcc: not found")
 
     monkeypatch.setattr(_compiled, "build", fail)
+    monkeypatch.setattr("twolayer.cli._compile.shutil.which", lambda name: f"/usr/bin/{name}")
     assert main(["pomdp", "compile"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "gcc: not found" in err[0] and "JIT" in err[0]
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("argv", [["pomdp", "compile"], ["compile"]])
+def test_without_a_c_compiler_both_compile_commands_refuse_in_one_line(
+    argv: list[str],
+    monkeypatch: pytest.MonkeyPatch,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.setenv("TWOLAYER_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr("twolayer.cli._compile.shutil.which", lambda name: None)
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and "needs a C compiler" in err[0] and "JIT" in err[0]
+    assert "compiling" not in captured.out  # refused before any work
     assert not list(tmp_path.iterdir())
 
 

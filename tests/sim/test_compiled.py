@@ -91,7 +91,7 @@ def _work(cache: Path) -> dict:
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def built(tmp_path_factory: pytest.TempPathFactory, c_compiler: str) -> Path:
     cache = tmp_path_factory.mktemp("aot")
     res = subprocess.run(
         [sys.executable, "-m", "twolayer", "compile"],

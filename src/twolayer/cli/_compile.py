@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import shutil
+import sysconfig
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -21,13 +23,20 @@ def compile_ahead(
     if up_to_date:
         print(f"up to date: {path}")
         return 0
+    cc = str(sysconfig.get_config_var("CC") or "cc").split() or ["cc"]
+    if shutil.which(cc[0]) is None:
+        raise InputError(
+            f"compiling ahead of time needs a C compiler ({cc[0]}, Python's CC), and none is "
+            f"on PATH; {users} keep using numba's JIT kernels"
+        )
     print(f"compiling {what} into {path.parent}", flush=True)
     start = time.process_time()
     try:
         built = build()
     except Exception as exc:  # numba.pycc's and the C compiler's errors have no common base
+        text = " ".join(str(exc).split())  # one line, whatever the compiler printed
         raise InputError(
-            f"compiling ahead of time failed ({type(exc).__name__}: {exc}); {users} keep "
+            f"compiling ahead of time failed ({type(exc).__name__}: {text}); {users} keep "
             "using numba's JIT kernels"
         ) from exc
     print(f"wrote         {built} ({time.process_time() - start:.1f} s of CPU)")
