@@ -11,26 +11,20 @@ skips the tests that build, with the reason.
 from __future__ import annotations
 
 import os
-import shutil
-import sysconfig
 import tempfile
 
 import pytest
+
+from twolayer.cli._compile import c_compiler as find_c_compiler
 
 _EMPTY = tempfile.mkdtemp(prefix="twolayer-no-aot-")
 os.environ["TWOLAYER_CACHE_DIR"] = _EMPTY
 
 
-def _find_c_compiler() -> str | None:
-    """The C compiler that Python's extension builds use (``CC``), if it is on PATH."""
-    cc = str(sysconfig.get_config_var("CC") or "cc").split()
-    return shutil.which(cc[0]) if cc else None
-
-
 @pytest.fixture(scope="session")
 def c_compiler() -> str:
     """The path of the C compiler; skips the test when there is none."""
-    found = _find_c_compiler()
+    found = find_c_compiler()
     if found is None:
         pytest.skip("building a module ahead of time needs a C compiler (CC), none on PATH")
     return found
@@ -39,4 +33,4 @@ def c_compiler() -> str:
 @pytest.fixture(scope="session")
 def has_c_compiler() -> bool:
     """Whether a C compiler is on PATH (for tests that build only part of their work)."""
-    return _find_c_compiler() is not None
+    return find_c_compiler() is not None

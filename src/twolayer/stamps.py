@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import importlib.machinery
 import importlib.util
 import os
+from collections.abc import Iterable
 from pathlib import Path
 from types import ModuleType
 
-__all__ = ["cache_dir", "file_stamp", "load_extension"]
+__all__ = ["cache_dir", "extension_path", "file_stamp", "files_stamp", "load_extension"]
 
 
 def file_stamp(path: Path) -> str:
@@ -30,6 +32,22 @@ def file_stamp(path: Path) -> str:
 def _file_hash(path: Path, mtime: float, size: int) -> str:
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
     return f"{path.parent.name}/{path.name}:{digest}"
+
+
+def files_stamp(paths: Iterable[Path]) -> str:
+    """SHA-256 over the :func:`file_stamp` of each file of ``paths``, in order."""
+    h = hashlib.sha256()
+    for path in paths:
+        h.update(file_stamp(path).encode())
+        h.update(b"\n")
+    return h.hexdigest()
+
+
+def extension_path(name: str, directory: Path | None = None) -> Path:
+    """The file of the extension module ``name`` in ``directory`` (default :func:`cache_dir`),
+    with this Python's suffix for extension modules."""
+    suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
+    return (cache_dir() if directory is None else directory) / f"{name}{suffix}"
 
 
 def cache_dir() -> Path:

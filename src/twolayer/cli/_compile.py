@@ -11,7 +11,14 @@ from pathlib import Path
 
 from twolayer.errors import InputError
 
-__all__ = ["compile_ahead"]
+__all__ = ["c_compiler", "compile_ahead"]
+
+
+def c_compiler() -> str | None:
+    """The path of the C compiler that Python's extension builds use (its ``CC``), or None
+    when it is not on PATH."""
+    cc = str(sysconfig.get_config_var("CC") or "cc").split() or ["cc"]
+    return shutil.which(cc[0])
 
 
 def compile_ahead(
@@ -23,11 +30,10 @@ def compile_ahead(
     if up_to_date:
         print(f"up to date: {path}")
         return 0
-    cc = str(sysconfig.get_config_var("CC") or "cc").split() or ["cc"]
-    if shutil.which(cc[0]) is None:
+    if c_compiler() is None:
         raise InputError(
-            f"compiling ahead of time needs a C compiler ({cc[0]}, Python's CC), and none is "
-            f"on PATH; {users} keep using numba's JIT kernels"
+            "compiling ahead of time needs a C compiler (Python's CC), and none is on PATH; "
+            f"{users} keep using numba's JIT kernels"
         )
     print(f"compiling {what} into {path.parent}", flush=True)
     start = time.process_time()

@@ -28,9 +28,6 @@ loads nothing from numba's cache for these kernels.
 
 from __future__ import annotations
 
-import hashlib
-import importlib.machinery
-import importlib.util
 import json
 import warnings
 from collections.abc import Callable
@@ -41,7 +38,7 @@ from typing import Any
 from numba._dispatcher import compute_fingerprint
 
 from twolayer.sim._kernel_cache import kernel_sources
-from twolayer.stamps import cache_dir, file_stamp, load_extension
+from twolayer.stamps import extension_path, files_stamp, load_extension
 
 __all__ = [
     "EXPORTS",
@@ -189,11 +186,7 @@ def use_jit() -> None:
 
 def stamp() -> str:
     """SHA-256 over the stamps of the kernels' source files and of this file."""
-    h = hashlib.sha256()
-    for path in (*kernel_sources(), _THIS):
-        h.update(file_stamp(path).encode())
-        h.update(b"\n")
-    return h.hexdigest()
+    return files_stamp((*kernel_sources(), _THIS))
 
 
 def module_name() -> str:
@@ -203,8 +196,7 @@ def module_name() -> str:
 
 def module_path(directory: Path | None = None) -> Path:
     """The module's file for the current sources (in :func:`twolayer.stamps.cache_dir`)."""
-    suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
-    return (cache_dir() if directory is None else directory) / f"{module_name()}{suffix}"
+    return extension_path(module_name(), directory)
 
 
 def fingerprints_path(module: Path) -> Path:

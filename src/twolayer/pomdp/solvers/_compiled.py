@@ -24,7 +24,6 @@ benchmark files). Where the module lives: ``$TWOLAYER_CACHE_DIR``, else
 
 from __future__ import annotations
 
-import hashlib
 import importlib
 import importlib.machinery
 import importlib.util
@@ -38,7 +37,7 @@ from types import ModuleType
 from typing import Any, TypeVar
 
 from twolayer.stamps import cache_dir as _cache_dir
-from twolayer.stamps import file_stamp, load_extension
+from twolayer.stamps import extension_path, files_stamp, load_extension
 
 __all__ = [
     "EXPORTS",
@@ -227,11 +226,7 @@ def cache_dir() -> Path:
 
 def stamp(root: Path = _HERE) -> str:
     """SHA-256 over the stamps of the :data:`SOURCES` files under ``root``."""
-    h = hashlib.sha256()
-    for name in SOURCES:
-        h.update(file_stamp(root / name).encode())
-        h.update(b"\n")
-    return h.hexdigest()
+    return files_stamp(root / name for name in SOURCES)
 
 
 def _module_name(root: Path = _HERE) -> str:
@@ -240,8 +235,7 @@ def _module_name(root: Path = _HERE) -> str:
 
 def module_path(directory: Path | None = None) -> Path:
     """The file of the module compiled ahead of time for the current sources."""
-    suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
-    return (cache_dir() if directory is None else directory) / f"{_module_name()}{suffix}"
+    return extension_path(_module_name(), directory)
 
 
 def _load(path: Path) -> ModuleType | None:
