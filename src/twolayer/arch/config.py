@@ -303,8 +303,8 @@ class TrackerConfig:
     """Particles drawn afresh at random free poses at every resampling [particles] (≥ 0)."""
     bit_floor: float = 0.42
     """The per-bit observation probabilities are clipped to ``[bit_floor, 1 − bit_floor]``,
-    in (0, 0.5) [probability]: how little one bit can say against a particle (0.42 measured
-    better than 0.35 and 0.45, docs/notes/2026-12-25-tracker-floor.md)."""
+    in (0, 0.5) [probability]: how little one bit can say against a particle (why 0.42:
+    docs/architecture-2layer.md, "Assumptions (particle tracker)")."""
     turn_noise: float = 0.1
     """Relative noise (half-width) of the particles' half-turns, in [0, 1)."""
     move_noise: float = 0.2
