@@ -15,6 +15,10 @@ modules press against walls and the particles collide, which costs more per tick
 the trained RL system with the policy product on every tick. The policy is the planned one,
 its vectors repeated (each copy lowered by 1e-6, so the choices stay the same) up to
 ``--vectors`` alpha vectors: the cost of the policy step grows with their number.
+``loop_particle_updates_per_tick``: the particles the tracker steps (moves and weighs) per
+tick in the first figure's workload, one run: the work behind its time, which does not
+depend on the machine (the same seed gives the same number), so a time from another
+machine can be compared through it (docs/notes/2026-12-25-loop-speed.md).
 ``solve_seconds`` (with ``solve_error_bound`` and ``solve_vectors``): the pipeline's default
 planning solve of that model (``benchmarks/bench_arch_solve.py`` compares solvers).
 
@@ -83,7 +87,7 @@ def built(trials: int, seed: int) -> Built:
     return Built(model, policy, ctl, tables, result)
 
 
-def figure_loop_ticks_per_s(
+def loop_run(
     ticks: int = 200_000,
     n_vectors: int = 64,
     seed: int = 0,
@@ -91,9 +95,10 @@ def figure_loop_ticks_per_s(
     low_level: str = "rl",
     trials: int = 10,
     fresh: bool = False,
-) -> float:
-    """Ticks per second of the full controller loop (see the module docstring); ``replan``
-    as in :class:`ControllerConfig` (``"tick"``: the policy product on every tick)."""
+) -> tuple[int, float, int]:
+    """The loop's workload (see the module docstring): (ticks run, CPU seconds, particles the
+    tracker stepped); ``replan`` as in :class:`ControllerConfig` (``"tick"``: the policy
+    product on every tick)."""
     world = load_map("default")
     system = built(trials, seed)
     config = dataclasses.replace(system.controller, replan=replan)
@@ -114,6 +119,7 @@ def figure_loop_ticks_per_s(
                 start_pose=warm, rng=rng, max_ticks=50)  # fmt: skip
     done = 0
     elapsed = 0.0
+    updates = 0
     start = 0
     while done < ticks:
         pose = world.sample_pose(start % world.n_states, rng)
@@ -122,8 +128,32 @@ def figure_loop_ticks_per_s(
                         start_pose=pose, rng=rng, max_ticks=min(5000, ticks - done))  # fmt: skip
         elapsed += time.process_time() - t0
         done += r.ticks
+        updates += r.particle_updates
         start += 1
+    return done, elapsed, updates
+
+
+def figure_loop_ticks_per_s(
+    ticks: int = 200_000,
+    n_vectors: int = 64,
+    seed: int = 0,
+    replan: str = "event",
+    low_level: str = "rl",
+    trials: int = 10,
+    fresh: bool = False,
+) -> float:
+    """Ticks per second of the full controller loop (:func:`loop_run`)."""
+    done, elapsed, _ = loop_run(ticks, n_vectors, seed, replan, low_level, trials, fresh)
     return done / elapsed
+
+
+def figure_loop_particle_updates_per_tick(
+    ticks: int = 200_000, n_vectors: int = 64, seed: int = 0, trials: int = 10
+) -> float:
+    """Particles the tracker steps per tick in the trained RL loop (:func:`loop_run`): the
+    work behind ``loop_ticks_per_s``, the same on every machine for a seed."""
+    done, _, updates = loop_run(ticks, n_vectors, seed, trials=trials)
+    return updates / done
 
 
 def solve_figures(trials: int = 10, seed: int = 0) -> dict[str, float]:
@@ -160,6 +190,9 @@ FIGURES: dict[str, Callable[[argparse.Namespace], float]] = {
     "loop_ticks_per_s_replan_every_tick": lambda a: best_of(
         a.repeats,
         lambda: figure_loop_ticks_per_s(a.ticks, a.vectors, a.seed, "tick", trials=a.trials),
+    ),
+    "loop_particle_updates_per_tick": lambda a: figure_loop_particle_updates_per_tick(
+        a.ticks, a.vectors, a.seed, a.trials
     ),
 }
 

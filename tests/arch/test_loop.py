@@ -11,7 +11,7 @@ from twolayer.arch.coder import encode
 from twolayer.arch.config import ControllerConfig, TrackerConfig
 from twolayer.arch.loop import controller_records, run_episode
 from twolayer.arch.observation_table import particle_map
-from twolayer.arch.particles import init_particles, pack_params
+from twolayer.arch.particles import init_particles, pack_params, stepped
 from twolayer.arch.reference import pf_step_reference, tracker_step
 from twolayer.arch.streams import Streams, sim_inputs
 from twolayer.arch.tracker import TS_MOST_LIKELY, EventModel, reward_of
@@ -74,7 +74,8 @@ def policy(event_model):
 def _reference_episode(
     world, event_model, vectors, actions, tables, config, pose, rng, n, faults=None
 ):
-    """The loop of twolayer.arch.loop in plain Python/NumPy (same random streams)."""
+    """The loop of twolayer.arch.loop in plain Python/NumPy (same random streams): the
+    per-tick rows, and the particles the tracker stepped (0 without particles)."""
     field, model = sim_inputs(world, faults or kernels_faults(), config.noise)
     streams = Streams(rng, 50)
     sim = np.zeros(kernels.STATE_SIZE)
@@ -212,7 +213,7 @@ def _reference_episode(
         streams.t += 1
         if out[-1][0] == event_model.goal:
             break
-    return np.array(out)
+    return np.array(out), stepped(meta) if particles else 0
 
 
 def kernels_faults():
@@ -266,7 +267,7 @@ def test_compiled_loop_equals_the_python_reference(
         world, faults, event_model, vectors, actions, low_level, tables, config,
         start_pose=pose, rng=np.random.default_rng(1), max_ticks=n, record=True,
     )  # fmt: skip
-    want = _reference_episode(
+    want, want_stepped = _reference_episode(
         world, event_model, vectors, actions, ref_tables, config, pose,
         np.random.default_rng(1), n, faults,
     )  # fmt: skip
@@ -284,6 +285,12 @@ def test_compiled_loop_equals_the_python_reference(
     assert np.array_equal(got.observations, want[:, 4])
     assert got.hits == int(np.sum(want[:, 0] == want[:, 1]))
     assert got.rewarded == int(np.sum(want[:, 3] != 0))
+    # the tracker's work: the particles its updates stepped, counted alike
+    assert got.particle_updates == want_stepped
+    if tracker == "particles":
+        assert got.particle_updates >= got.ticks * TrackerConfig().particles_min // 4
+    else:
+        assert got.particle_updates == 0
     if tables is not None:
         assert np.allclose(tables.q, ref_tables.q)
         assert not np.array_equal(tables.q, QTables.initial(qc).q)

@@ -106,9 +106,11 @@ def _run_both(pm, world, ticks: int, commands, observations, goal: int = -1):
     stamps = np.zeros(P.n_bins(pm), dtype=np.int64)
     belief = np.zeros(world.n_states)
     counts = []
+    steps = 0
     for t in range(ticks):
         left, right = commands[t]
         o = observations[t]
+        steps += int(meta[0])  # each call steps the particles live when it starts
         P.pf_step_nb(
             pf, meta, np.uint64(11), t + 1, left, right, 1 + t % 3, o, pm.table, params, pm.field,
             pm.model, pm.cells, pm.free_xy, scratch, stamps, belief,
@@ -120,6 +122,7 @@ def _run_both(pm, world, ticks: int, commands, observations, goal: int = -1):
         assert int(ref_meta[0]) == n, t
         assert np.array_equal(pf[:n], ref_pf[:n]), t
         assert np.array_equal(meta, ref_meta), t
+        assert P.stepped(meta) == steps, t
         if o >= 0:
             assert np.array_equal(belief, ref_b), t
             if goal >= 0:

@@ -61,12 +61,14 @@ from twolayer.arch.config import (
 )
 from twolayer.arch.observation_table import particle_map
 from twolayer.arch.particles import (
+    META_SIZE,
     PARAM_SIZE,
     init_particles,
     n_bins,
     pack_params,
     pf_step_nb,
     pf_step_nb_entry,
+    stepped,
 )
 from twolayer.arch.streams import BLOCK, Streams, start_sim
 from twolayer.arch.tracker import (
@@ -161,6 +163,10 @@ class EpisodeResult(NamedTuple):
     """(T,) int64: the tracker's reward of the tick (−1, 0, +1)."""
     observations: np.ndarray | None = None
     """(T,) int64: the observation after the tick (0..15)."""
+    particle_updates: int = 0
+    """The particles the particle tracker stepped over the episode (each moved and weighed;
+    its start's observation included): the tracker's work, the same on every machine
+    (0 with the other trackers)."""
 
     @property
     def localisation(self) -> float:
@@ -874,7 +880,7 @@ def _particle_arrays(
     return ParticleArrays(
         on=False,
         pf=np.zeros((1, 4)),
-        meta=np.zeros(5),
+        meta=np.zeros(META_SIZE),
         seed=seed,
         table=np.zeros((1, 1, 1, 4), dtype=np.uint8),
         params=np.zeros(PARAM_SIZE),
@@ -1149,6 +1155,7 @@ def run_episode(
         rewarded=int(ep.cs[_C_REWARDS]),
         rewarded_right=int(ep.cs[_C_RIGHT]),
         **rec,
+        particle_updates=stepped(ep.particles.meta) if ep.particles.on else 0,
     )
 
 

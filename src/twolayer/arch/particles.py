@@ -73,12 +73,14 @@ from twolayer.sim._compiled import entry
 from twolayer.sim.robot import RING_RADIUS_MM
 
 __all__ = [
+    "META_SIZE",
     "PARAM_SIZE",
     "P_SIZE",
     "init_particles",
     "n_bins",
     "pack_params",
     "pf_step_nb",
+    "stepped",
 ]
 
 _Q_INV = 1.0 / Q_LEVELS
@@ -111,9 +113,9 @@ PARAM_SIZE = _P_SIZE
 """Length of the kernel's parameter vector (:func:`pack_params`)."""
 
 # ``meta`` layout (float64): particle count, ℓ_slow, ℓ_fast, resampling count, updates
-# since the last resampling
-_M_N, _M_SLOW, _M_FAST, _M_STAMP, _M_SINCE = 0, 1, 2, 3, 4
-META_SIZE = 5
+# since the last resampling, particles stepped so far (the tracker's work)
+_M_N, _M_SLOW, _M_FAST, _M_STAMP, _M_SINCE, _M_STEPPED = 0, 1, 2, 3, 4, 5
+META_SIZE = 6
 
 _RESIZE_UPDATES = 8
 """Updates after which a resampling is forced while more than the smallest count live, so
@@ -280,6 +282,12 @@ def pack_params(pm: ParticleMap, config: TrackerConfig, goal: int = -1) -> np.nd
         _PARAMS.clear()
     _PARAMS[(id(pm), config, goal)] = (pm, p)
     return p
+
+
+def stepped(meta: np.ndarray) -> int:
+    """The particles that :func:`pf_step_nb` stepped (moved, and weighed when it had an
+    observation) since ``meta`` was made: summed over its calls, the tracker's work."""
+    return int(meta[_M_STEPPED])
 
 
 # ---- initialisation -------------------------------------------------------------------------
@@ -467,7 +475,8 @@ def pf_step_nb(
     Args:
         pf: (n_max, 4) particles (x [mm], y [mm], theta [rad], weight); the first
             ``meta[0]`` rows are live.
-        meta: (5,) live count, ℓ_slow, ℓ_fast, resamplings, updates since the last one.
+        meta: (6,) live count, ℓ_slow, ℓ_fast, resamplings, updates since the last one,
+            particles stepped (moved, and weighed when ``o`` ≥ 0) since the start.
         seed, tick: the counter-based generator's key (``tick`` ≥ 1).
         left, right: the commanded wheel speeds of the ticks.
         ticks: how many ticks (≥ 1) ran with that command since the last update: the
@@ -481,6 +490,7 @@ def pf_step_nb(
         belief: (S,) out: the belief over abstract states.
     """
     n = int(meta[_M_N])
+    meta[_M_STEPPED] += n
     half0 = (right - left) / 200.0
     move0 = (right + left) / 4.0
     fm = float(ticks)

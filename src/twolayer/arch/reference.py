@@ -34,6 +34,7 @@ from twolayer.arch.particles import (
     _M_SINCE,
     _M_SLOW,
     _M_STAMP,
+    _M_STEPPED,
     _P_FAST,
     _P_FIELD_INV_RES,
     _P_GOAL,
@@ -201,6 +202,7 @@ def pf_step_reference(
     meta = np.array(meta, dtype=np.float64)
     seed64 = np.uint64(seed)
     n = int(meta[_M_N])
+    meta[_M_STEPPED] += n
     live = pf[:n]
     idx = np.arange(n)
     u0, u1, u2 = uniform3_np(seed64, tick, idx)
