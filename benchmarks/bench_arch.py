@@ -38,6 +38,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -133,26 +134,17 @@ def loop_run(
     return done, elapsed, updates
 
 
-def figure_loop_ticks_per_s(
-    ticks: int = 200_000,
-    n_vectors: int = 64,
-    seed: int = 0,
-    replan: str = "event",
-    low_level: str = "rl",
-    trials: int = 10,
-    fresh: bool = False,
-) -> float:
-    """Ticks per second of the full controller loop (:func:`loop_run`)."""
-    done, elapsed, _ = loop_run(ticks, n_vectors, seed, replan, low_level, trials, fresh)
+def figure_loop_ticks_per_s(**workload: Any) -> float:
+    """Ticks per second of the full controller loop (:func:`loop_run`'s workload, by its
+    keywords)."""
+    done, elapsed, _ = loop_run(**workload)
     return done / elapsed
 
 
-def figure_loop_particle_updates_per_tick(
-    ticks: int = 200_000, n_vectors: int = 64, seed: int = 0, trials: int = 10
-) -> float:
-    """Particles the tracker steps per tick in the trained RL loop (:func:`loop_run`): the
-    work behind ``loop_ticks_per_s``, the same on every machine for a seed."""
-    done, _, updates = loop_run(ticks, n_vectors, seed, trials=trials)
+def figure_loop_particle_updates_per_tick(**workload: Any) -> float:
+    """Particles the tracker steps per tick (:func:`loop_run`'s workload, by its keywords):
+    the work behind ``loop_ticks_per_s``, the same on every machine for a seed."""
+    done, _, updates = loop_run(**workload)
     return updates / done
 
 
@@ -167,6 +159,16 @@ def solve_figures(trials: int = 10, seed: int = 0) -> dict[str, float]:
     }
 
 
+def _workload(args: argparse.Namespace) -> dict[str, Any]:
+    """The command line's workload, as :func:`loop_run`'s keywords."""
+    return {
+        "ticks": args.ticks,
+        "n_vectors": args.vectors,
+        "seed": args.seed,
+        "trials": args.trials,
+    }
+
+
 def best_of(repeats: int, measure: Callable[[], float]) -> float:
     """The highest of ``repeats`` measurements of a rate (each over the same episodes): the
     least disturbed by other work on a shared machine."""
@@ -175,24 +177,19 @@ def best_of(repeats: int, measure: Callable[[], float]) -> float:
 
 FIGURES: dict[str, Callable[[argparse.Namespace], float]] = {
     "loop_ticks_per_s": lambda a: best_of(
-        a.repeats, lambda: figure_loop_ticks_per_s(a.ticks, a.vectors, a.seed, trials=a.trials)
+        a.repeats, lambda: figure_loop_ticks_per_s(**_workload(a))
     ),
     "loop_ticks_per_s_fresh": lambda a: best_of(
-        a.repeats,
-        lambda: figure_loop_ticks_per_s(a.ticks, a.vectors, a.seed, trials=a.trials, fresh=True),
+        a.repeats, lambda: figure_loop_ticks_per_s(**_workload(a), fresh=True)
     ),
     "loop_ticks_per_s_hand": lambda a: best_of(
-        a.repeats,
-        lambda: figure_loop_ticks_per_s(
-            a.ticks, a.vectors, a.seed, low_level="hand", trials=a.trials
-        ),
+        a.repeats, lambda: figure_loop_ticks_per_s(**_workload(a), low_level="hand")
     ),
     "loop_ticks_per_s_replan_every_tick": lambda a: best_of(
-        a.repeats,
-        lambda: figure_loop_ticks_per_s(a.ticks, a.vectors, a.seed, "tick", trials=a.trials),
+        a.repeats, lambda: figure_loop_ticks_per_s(**_workload(a), replan="tick")
     ),
     "loop_particle_updates_per_tick": lambda a: figure_loop_particle_updates_per_tick(
-        a.ticks, a.vectors, a.seed, a.trials
+        **_workload(a)
     ),
 }
 
