@@ -57,6 +57,10 @@ def test_every_stage_writes_its_files(folder: Path) -> None:
         assert 0 <= m["successes"] <= 64
         assert 0.0 <= m["localisation_accuracy"] <= 1.0
         assert m["avg_steps"] > 0
+        # the particle tracker steps at least its smallest count every few ticks
+        tracker = CONFIG.controller.tracker
+        assert m["particles_per_tick"] >= tracker.particles_min / tracker.update_ticks
+        assert m["particles_per_tick"] <= 3 * tracker.particles
     assert metrics["seed"] == 11 and metrics["map"] == "default"
     assert metrics["solver"] == "incprune"
     assert metrics["solve_seconds"] > 0

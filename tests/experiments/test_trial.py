@@ -20,6 +20,7 @@ class _Episode:
     hits: int
     rewarded: int = 0
     rewarded_right: int = 0
+    particle_updates: int = 0
 
 
 @dataclass
@@ -36,7 +37,8 @@ class _Scripted:
         self.calls.append((start, pose, max_ticks, learn))
         ticks, reached, hits = self.script[start][done]
         rng.random()  # an attempt consumes the start's stream
-        return _Episode(min(ticks, max_ticks), reached, hits)
+        n = min(ticks, max_ticks)
+        return _Episode(n, reached, hits, particle_updates=3 * n + 1)
 
 
 @pytest.fixture(scope="module")
@@ -68,6 +70,9 @@ def test_failed_attempts_restart_at_the_same_pose_up_to_the_cap(world) -> None:
     assert m.success_rate == pytest.approx(2 / 3)
     assert m.avg_steps == pytest.approx((100 + 5300 + 20000) / 3)
     assert m.localisation_accuracy == pytest.approx((50 + 300 + 40) / (100 + 5300 + 20000))
+    # the tracker's work is summed over a start's attempts, then taken per tick
+    assert [by_start[s].particle_updates for s in (4, 9, 20)] == [301, 15902, 60004]
+    assert m.particles_per_tick == pytest.approx((301 + 15902 + 60004) / 25400)
 
 
 def test_metrics_of_hand_made_outcomes() -> None:
@@ -75,7 +80,7 @@ def test_metrics_of_hand_made_outcomes() -> None:
     outcomes = [
         StartOutcome(0, pose, 1, 0, True, 200, 180),
         StartOutcome(1, pose, 2, 1, True, 5400, 2000),
-        StartOutcome(2, pose, 4, 4, False, 20000, 0, 30, 12),
+        StartOutcome(2, pose, 4, 4, False, 20000, 0, 30, 12, 2_000_000),
         StartOutcome(3, pose, 1, 0, True, 0, 0),
     ]
     m = TrialMetrics.of(outcomes)
@@ -84,6 +89,7 @@ def test_metrics_of_hand_made_outcomes() -> None:
     assert m.success_rate == 0.75
     assert m.localisation_accuracy == pytest.approx(2180 / 25600)
     assert (m.rewards, m.reward_accuracy) == (30, pytest.approx(12 / 30))
+    assert m.particles_per_tick == pytest.approx(2_000_000 / 25600)
     assert set(m.as_dict()) == {
         "failures",
         "successes",
@@ -93,6 +99,7 @@ def test_metrics_of_hand_made_outcomes() -> None:
         "localisation_accuracy",
         "reward_accuracy",
         "rewards",
+        "particles_per_tick",
     }
 
 

@@ -330,6 +330,8 @@ class StartOutcome:
         hits: ticks on which the most-likely state was the true state.
         rewards: ticks on which the tracker gave a reward.
         rewards_right: those whose reward was right (:class:`EpisodeResult`).
+        particle_updates: the particles the tracker stepped over all attempts (its work:
+            :attr:`EpisodeResult.particle_updates`).
     """
 
     start: int
@@ -341,6 +343,7 @@ class StartOutcome:
     hits: int
     rewards: int = 0
     rewards_right: int = 0
+    particle_updates: int = 0
 
 
 def run_starts(
@@ -382,7 +385,7 @@ def run_starts(
     for s in progress_bar(chosen, desc=desc, unit="start", enabled=progress, leave=False):
         rng = np.random.default_rng(streams[s])
         pose = world.sample_pose(s, rng)
-        ticks = hits = failed = attempts = rewards = right = 0
+        ticks = hits = failed = attempts = rewards = right = updates = 0
         reached = False
         while attempts <= max_restarts:
             attempts += 1
@@ -391,12 +394,13 @@ def run_starts(
             hits += int(res.hits)
             rewards += int(res.rewarded)
             right += int(res.rewarded_right)
+            updates += int(res.particle_updates)
             if res.reached_goal:
                 reached = True
                 break
             failed += 1
         outcomes.append(
-            StartOutcome(s, pose, attempts, failed, reached, ticks, hits, rewards, right)
+            StartOutcome(s, pose, attempts, failed, reached, ticks, hits, rewards, right, updates)
         )
     return outcomes
 

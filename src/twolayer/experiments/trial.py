@@ -11,7 +11,10 @@ belief per attempt, learning across starts); this module adds the metrics:
 * *successes* — starts that reached the goal; *success_rate* = successes / starts;
 * *avg_steps* — the mean over the starts of all ticks spent, failed attempts included;
 * *localisation_accuracy* — the fraction of all ticks on which the tracker's most-likely
-  state was the true state.
+  state was the true state;
+* *reward_accuracy* — the fraction of the rewarded ticks whose reward was right;
+* *particles_per_tick* — the particles the particle tracker stepped per tick: its work,
+  which does not depend on the machine (0 with the other trackers).
 
 :func:`evaluate_stage` is the pipeline's evaluation: one trial of the RL and one of the
 hand-coded controller from the same start poses, written to ``metrics.json``.
@@ -97,6 +100,9 @@ class TrialMetrics:
     became the expected next state); 0 when no reward was given."""
     rewards: int = 0
     """Rewarded ticks in the trial."""
+    particles_per_tick: float = 0.0
+    """Particles the particle tracker stepped (moved and weighed) per tick of the trial: the
+    tracker's work, the same on every machine (0 with the other trackers, or no tick)."""
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -117,6 +123,7 @@ class TrialMetrics:
             localisation_accuracy=sum(o.hits for o in outcomes) / ticks if ticks else 0.0,
             reward_accuracy=sum(o.rewards_right for o in outcomes) / rewards if rewards else 0.0,
             rewards=rewards,
+            particles_per_tick=sum(o.particle_updates for o in outcomes) / ticks if ticks else 0.0,
         )
 
 
