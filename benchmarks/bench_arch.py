@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from twolayer.arch.config import ControllerConfig
+from twolayer.arch.config import ControllerConfig, Replan
 from twolayer.arch.estimate import EstimatedModel
 from twolayer.arch.loop import run_episode
 from twolayer.arch.pipeline import (
@@ -102,7 +102,7 @@ def loop_run(
     product on every tick)."""
     world = load_map("default")
     system = built(trials, seed)
-    config = dataclasses.replace(system.controller, replan=replan)
+    config = dataclasses.replace(system.controller, replan=Replan(replan))
     model = system.model.event_model()
     vectors = np.asarray(system.policy.vectors)
     actions = np.asarray(system.policy.actions)
