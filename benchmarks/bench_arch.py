@@ -88,6 +88,10 @@ def built(trials: int, seed: int) -> Built:
     return Built(model, policy, ctl, tables, result)
 
 
+_WORK: dict[tuple[Any, ...], tuple[int, int]] = {}
+"""(ticks, particles stepped) of each workload :func:`loop_run` ran: the same on every run."""
+
+
 def loop_run(
     ticks: int = 200_000,
     n_vectors: int = 64,
@@ -131,6 +135,7 @@ def loop_run(
         done += r.ticks
         updates += r.particle_updates
         start += 1
+    _WORK[(ticks, n_vectors, seed, replan, low_level, trials, fresh)] = (done, updates)
     return done, elapsed, updates
 
 
@@ -141,10 +146,16 @@ def figure_loop_ticks_per_s(**workload: Any) -> float:
     return done / elapsed
 
 
-def figure_loop_particle_updates_per_tick(**workload: Any) -> float:
-    """Particles the tracker steps per tick (:func:`loop_run`'s workload, by its keywords):
-    the work behind ``loop_ticks_per_s``, the same on every machine for a seed."""
-    done, _, updates = loop_run(**workload)
+def figure_loop_particle_updates_per_tick(
+    ticks: int = 200_000, n_vectors: int = 64, seed: int = 0, trials: int = 10
+) -> float:
+    """Particles the tracker steps per tick in the trained RL loop: the work behind
+    ``loop_ticks_per_s``, the same on every machine for a seed (taken from that figure's
+    run when it ran, else run once)."""
+    key = (ticks, n_vectors, seed, "event", "rl", trials, False)
+    if key not in _WORK:
+        loop_run(ticks, n_vectors, seed, trials=trials)
+    done, updates = _WORK[key]
     return updates / done
 
 

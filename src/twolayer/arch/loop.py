@@ -1155,7 +1155,7 @@ def run_episode(
         rewarded=int(ep.cs[_C_REWARDS]),
         rewarded_right=int(ep.cs[_C_RIGHT]),
         **rec,
-        particle_updates=stepped(ep.particles.meta) if ep.particles.on else 0,
+        particle_updates=stepped(ep.particles.meta),  # the stand-in's stays 0
     )
 
 
