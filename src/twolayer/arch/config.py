@@ -389,7 +389,8 @@ class ControllerConfig:
     rl_run_on: bool = True
     """Whether the planner also keeps an RL module active for the hand-coded configuration's
     ``turn_overshoot`` / ``forward_overshoot`` ticks after the most-likely state changed
-    before it chooses again (the hand-coded behaviours always run on)."""
+    before it chooses again (the hand-coded behaviours always run on). Off, RL's training
+    and its Fig. 4 trials take 10–50 % more steps (docs/notes/2026-12-25-hedging-turns.md)."""
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.start_confidence < 1.0:

@@ -11,11 +11,11 @@ fitting follows the "augmented MCL" of Thrun, Burgard & Fox, *Probabilistic Robo
 §8.3.5), and gives the planner the belief over abstract states that the particles imply.
 
 It uses only what the planning layer is entitled to: the map (the paper's planner "is given a
-map of the environment"), the wheel commands the low level issued (the controller's own
-output, not the wheel encoders) and the 4 observation bits of the coder.
+map of the environment"), the speeds the wheel encoders count (the commands after any motor
+fault; 0 on a tick whose collision held the robot) and the 4 observation bits of the coder.
 
-Per update, with the commanded wheel speeds (L, R) of the m ticks since the last update and
-the observation o after them (the loop updates when the observation or the command changes,
+Per update, with the wheel speeds (L, R) of the m ticks since the last update and the
+observation o after them (the loop updates when the observation or the speed pair changes,
 and at least every ``update_ticks`` ticks; m = 1 is one tick):
 
 1. motion: every particle moves by the simulator's kinematics (docs/simulator.md) with widened
@@ -478,8 +478,8 @@ def pf_step_nb(
         meta: (6,) live count, ℓ_slow, ℓ_fast, resamplings, updates since the last one,
             particles stepped (moved, and weighed when ``o`` ≥ 0) since the start.
         seed, tick: the counter-based generator's key (``tick`` ≥ 1).
-        left, right: the commanded wheel speeds of the ticks.
-        ticks: how many ticks (≥ 1) ran with that command since the last update: the
+        left, right: the wheel speeds of the ticks (the encoders' counts in the loop).
+        ticks: how many ticks (≥ 1) ran with that speed pair since the last update: the
             particles move by their composition (module docstring).
         o: the observation after the last of them (0..15), or −1 to move the particles only
             (weights, belief and counts stay as they are).
