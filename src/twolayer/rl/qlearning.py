@@ -61,9 +61,10 @@ class QConfig:
     """Learning rate, in (0, 1]."""
     gamma: float = 0.99
     """Discount per tick, in [0, 1]."""
-    epsilon: float = 0.02
-    """Exploration probability of the ε-greedy choice, in [0, 1] (0.02 measured better than
-    0.05 with the consistent operator: docs/notes/2026-12-18-consistent-operator.md)."""
+    epsilon: float = 0.01
+    """Exploration probability of the ε-greedy choice, in [0, 1] (with the consistent
+    operator 0.02 measured better than 0.05, docs/notes/2026-12-18-consistent-operator.md,
+    and 0.01 better than 0.02, docs/notes/2026-12-25-hedging-turns.md)."""
     bins: tuple[float, ...] = (150.0, 600.0)
     """Ascending edges of the per-sensor levels [raw IR units] (see
     :mod:`twolayer.rl.discretise`); ``(len(bins) + 1) ** 8`` table rows."""
