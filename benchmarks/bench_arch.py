@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import functools
+import inspect
 import json
 import tempfile
 import time
@@ -92,6 +93,14 @@ _WORK: dict[tuple[Any, ...], tuple[int, int]] = {}
 """(ticks, particles stepped) of each workload :func:`loop_run` ran: the same on every run."""
 
 
+def _work_key(**workload: Any) -> tuple[Any, ...]:
+    """:func:`loop_run`'s arguments for ``workload``, its defaults filled in: the key of
+    :data:`_WORK`."""
+    bound = inspect.signature(loop_run).bind(**workload)
+    bound.apply_defaults()
+    return tuple(bound.arguments.values())
+
+
 def loop_run(
     ticks: int = 200_000,
     n_vectors: int = 64,
@@ -135,7 +144,11 @@ def loop_run(
         done += r.ticks
         updates += r.particle_updates
         start += 1
-    _WORK[(ticks, n_vectors, seed, replan, low_level, trials, fresh)] = (done, updates)
+    key = _work_key(
+        ticks=ticks, n_vectors=n_vectors, seed=seed, replan=replan, low_level=low_level,
+        trials=trials, fresh=fresh,
+    )  # fmt: skip
+    _WORK[key] = (done, updates)
     return done, elapsed, updates
 
 
@@ -152,9 +165,15 @@ def figure_loop_particle_updates_per_tick(
     """Particles the tracker steps per tick in the trained RL loop: the work behind
     ``loop_ticks_per_s``, the same on every machine for a seed (taken from that figure's
     run when it ran, else run once)."""
-    key = (ticks, n_vectors, seed, "event", "rl", trials, False)
+    workload: dict[str, Any] = {
+        "ticks": ticks,
+        "n_vectors": n_vectors,
+        "seed": seed,
+        "trials": trials,
+    }
+    key = _work_key(**workload)
     if key not in _WORK:
-        loop_run(ticks, n_vectors, seed, trials=trials)
+        loop_run(**workload)
     done, updates = _WORK[key]
     return updates / done
 
