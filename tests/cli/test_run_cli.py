@@ -110,6 +110,8 @@ def test_the_paper_profile_is_the_published_system_and_default_the_measured_one(
     assert default.controller.q.trace_decay > 0.0 and default.controller.q.step_cost > 0.0
     # the paper's one-step rule uses the standard operator; the default the consistent one
     assert not paper.controller.q.consistent and default.controller.q.consistent
+    # the paper profile reads each sensor at three levels, the default at two (256 rows)
+    assert paper.controller.q.n_rows == 3**8 and default.controller.q.n_rows == 2**8
     assert not paper.estimate.shaping and paper.plan.epsilon == 1.0
     # the paper rewards at the change; the default confirms the new state first
     assert paper.controller.tracker.confirm_ticks == 0

@@ -207,7 +207,9 @@ class PipelineConfig:
         pruning with a high LP threshold (ε = 1), and one-step Q-learning from fresh tables
         with the planner's ±1 rewards only, given at the change (no traces, no step cost, no
         confirmation, the standard Bellman operator) over the paper's five wheel commands, with
-        ε = 0.05. ``quick`` gives it the budgets of :meth:`quick`."""
+        ε = 0.05, and three levels per sensor (edges 150 and 600: the paper gives its modules
+        "all data for the sensors" and no discretisation; the profile keeps the finer one it
+        was measured with). ``quick`` gives it the budgets of :meth:`quick`."""
         base = cls.quick(map, seed) if quick else cls.default(map, seed)
         ctl = base.controller
         q = QConfig(
@@ -216,6 +218,7 @@ class PipelineConfig:
             trace_decay=0.0,
             step_cost=0.0,
             consistent=False,
+            bins=(150.0, 600.0),
         )
         plan = base.plan if quick else PlanConfig(solver="incprune", epsilon=1.0)
         return dataclasses.replace(

@@ -65,9 +65,14 @@ class QConfig:
     """Exploration probability of the ε-greedy choice, in [0, 1] (with the consistent
     operator 0.02 measured better than 0.05, docs/notes/2026-12-18-consistent-operator.md,
     and 0.01 better than 0.02, docs/notes/2026-12-25-hedging-turns.md)."""
-    bins: tuple[float, ...] = (150.0, 600.0)
+    bins: tuple[float, ...] = (300.0,)
     """Ascending edges of the per-sensor levels [raw IR units] (see
-    :mod:`twolayer.rl.discretise`); ``(len(bins) + 1) ** 8`` table rows."""
+    :mod:`twolayer.rl.discretise`); ``(len(bins) + 1) ** 8`` table rows. The default's one
+    edge says whether a wall is within about 32 mm of the sensor (at 32–40 mm the noisy
+    reading crosses it at times; docs/simulator.md's wall curve), 256 rows: over 15 seeds
+    it learned faster and drove better than the three levels of (150, 600), and it still
+    sees walls at Fig. 3's 50 % impairment, which an edge at 600 does not
+    (docs/notes/2026-12-25-rl-state.md)."""
     q_init: float = 0.0
     """Initial value of every entry [reward units]."""
     terminal_on_reward: bool = True
